@@ -1,0 +1,57 @@
+# Two commands set up everything on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEV_STAMP := $(VENV)/.installed-dev
+FRONTEND_STAMP := frontend/dist/.built
+
+.PHONY: demo test lint typecheck unit install install-dev frontend chromium benchmarks clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/pip install --quiet -e .
+	touch $@
+
+$(DEV_STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP) $@
+
+install: $(STAMP)
+install-dev: $(DEV_STAMP)
+
+# The browser UI ships with the product: built from the npm registry into frontend/dist, no CDN.
+frontend: $(FRONTEND_STAMP)
+$(FRONTEND_STAMP): $(shell find frontend -path frontend/node_modules -prune -o -path frontend/dist -prune -o -type f -print 2>/dev/null)
+	@if [ -f frontend/package.json ]; then \
+		cd frontend && npm ci --no-audit --no-fund --loglevel=error && npm run build --silent; \
+	fi
+	mkdir -p frontend/dist && touch $@
+
+# Browser tests use Debian's chromium; no browser is ever downloaded.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+
+demo: install frontend
+	$(BIN)/sonorepro demo
+
+lint: install-dev
+	$(BIN)/ruff check backend hardware tests benchmarks migrations
+	$(BIN)/ruff format --check backend hardware tests benchmarks migrations
+
+typecheck: install-dev
+	$(BIN)/mypy backend/sonorepro hardware/sonorepro
+
+unit: install-dev frontend chromium
+	$(BIN)/pytest
+
+test: lint typecheck unit
+
+benchmarks: install-dev
+	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) frontend/node_modules frontend/dist .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""The ``sonorepro`` command. Each module in this package that defines ``register(subparsers)`` adds a subcommand."""
