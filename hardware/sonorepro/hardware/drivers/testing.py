@@ -1,0 +1,376 @@
+"""Faithful stand-ins for vendor SDKs that cannot run here, for tests of the real drivers (no network, no device).
+
+- ``FakeURController``: one simulated UR controller behind classes with ur-rtde's method names and argument lists
+  (``RTDEControlInterface``, ``RTDEReceiveInterface``); ``tests/hardware/drivers`` checks those signatures against
+  the installed ur-rtde so the fake cannot drift. It records every call in order.
+- ``FakeNatNetClient``: the surface of ``natnet.NatNetClient`` the tracker uses; frames are the package's own
+  ``DataFrame`` objects, parsed by the package from NatNet bytes built by ``natnet_frame_packet``.
+- ``write_fake_pyclariuscast``: writes a ``pyclariuscast`` module imitating the Clarius Cast Python API into a
+  folder, which the Clarius driver loads like the real library.
+
+These are test doubles, never used on a live system.
+"""
+
+# The fakes must carry ur-rtde's camelCase method names to be drop-in replacements.
+# ruff: noqa: N802
+
+from __future__ import annotations
+
+import datetime
+import struct
+import textwrap
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class FakeURController:
+    """A simulated UR controller: servo targets are tracked exactly, time advances by the servo period.
+
+    Attributes are the controller's state (``tcp_pose`` ``[x, y, z, rx, ry, rz]``, ``tcp_force`` (6,), ``q`` (6,),
+    ``safety_mode`` as ``getSafetyMode`` reports it: 1 normal, 3 protective stop, 7 robot emergency stop) and
+    ``calls``: every method called on either interface, in order, as ``(interface, name, args)``.
+    """
+
+    tcp_pose: list[float] = field(default_factory=lambda: [0.4, 0.0, 0.3, 3.14159, 0.0, 0.0])
+    tcp_force: list[float] = field(default_factory=lambda: [0.0] * 6)
+    q: list[float] = field(default_factory=lambda: [0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
+    safety_mode: int = 1
+    robot_mode: int = 7
+    controller_time_s: float = 1000.0
+    link_up: bool = True
+    reconnect_failures_left: int = 0
+    refuse_connection: bool = False
+    calls: list[tuple[str, str, tuple[Any, ...]]] = field(default_factory=list)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    # The classes to hand to the driver as its factories (Any: they stand in for ur-rtde's untyped pybind classes).
+    RTDEControlInterface: Any = field(init=False, repr=False)
+    RTDEReceiveInterface: Any = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.RTDEControlInterface = _control_class(self)
+        self.RTDEReceiveInterface = _receive_class(self)
+
+    # Faults ------------------------------------------------------------------------------------------------------
+    def protective_stop(self) -> None:
+        """The robot enters a protective stop (as after a collision); only ``clear_stop`` ends it."""
+        self.safety_mode = 3
+
+    def emergency_stop(self) -> None:
+        """The robot's emergency stop button is pressed."""
+        self.safety_mode = 7
+
+    def clear_stop(self) -> None:
+        """The operator clears the stop on the teach pendant (tests only: no driver can call this)."""
+        self.safety_mode = 1
+
+    def drop_link(self, failed_reconnects: int = 0) -> None:
+        """The network link drops; the next ``failed_reconnects`` reconnect calls fail."""
+        self.link_up = False
+        self.reconnect_failures_left = failed_reconnects
+
+    def names(self, interface: str | None = None) -> list[str]:
+        """The recorded method names, optionally of one interface ("control" or "receive")."""
+        return [name for iface, name, _ in self.calls if interface is None or iface == interface]
+
+    def record(self, interface: str, name: str, args: tuple[Any, ...]) -> None:
+        with self._lock:
+            self.calls.append((interface, name, args))
+
+    def reconnect(self) -> bool:
+        if self.reconnect_failures_left > 0:
+            self.reconnect_failures_left -= 1
+            return False
+        self.link_up = True
+        return True
+
+    def require_link(self) -> None:
+        if not self.link_up:
+            raise RuntimeError("RTDE is not connected")
+
+
+def _control_class(controller: FakeURController) -> type:
+    class RTDEControlInterface:
+        """ur-rtde's control interface, over ``controller``."""
+
+        def __init__(
+            self, hostname: str, frequency: float = -1.0, flags: int = 1, ur_cap_port: int = 50002, rt_priority: int = 0
+        ) -> None:
+            controller.record("control", "__init__", (hostname, frequency))
+            if controller.refuse_connection or controller.safety_mode != 1:
+                raise RuntimeError("Failed to start control script, before timeout")
+            self._steady = datetime.timedelta(0)
+
+        def isConnected(self) -> bool:
+            return controller.link_up
+
+        def reconnect(self) -> bool:
+            controller.record("control", "reconnect", ())
+            return controller.reconnect()
+
+        def disconnect(self) -> None:
+            controller.record("control", "disconnect", ())
+
+        def servoL(
+            self, pose: list[float], speed: float, acceleration: float, time: float, lookahead_time: float, gain: float
+        ) -> bool:
+            controller.record("control", "servoL", (list(pose), speed, acceleration, time, lookahead_time, gain))
+            controller.require_link()
+            if controller.safety_mode != 1:
+                return False
+            controller.tcp_pose = list(pose)
+            controller.controller_time_s += time
+            return True
+
+        def servoStop(self, a: float = 10.0) -> bool:
+            controller.record("control", "servoStop", (a,))
+            controller.require_link()
+            return True
+
+        def stopScript(self) -> None:
+            controller.record("control", "stopScript", ())
+            controller.require_link()
+
+        def initPeriod(self) -> datetime.timedelta:
+            controller.record("control", "initPeriod", ())
+            return self._steady
+
+        def waitPeriod(self, t_cycle_start: datetime.timedelta) -> None:
+            controller.record("control", "waitPeriod", (t_cycle_start,))
+            # Simulated steady clock: the period passes without sleeping.
+            self._steady = t_cycle_start + datetime.timedelta(milliseconds=2)
+
+        def zeroFtSensor(self) -> bool:
+            controller.record("control", "zeroFtSensor", ())
+            controller.require_link()
+            controller.tcp_force = [0.0] * 6
+            return controller.safety_mode == 1
+
+        def moveL(
+            self, pose: list[float], speed: float = 0.25, acceleration: float = 1.2, asynchronous: bool = False
+        ) -> bool:
+            controller.record("control", "moveL", (list(pose), speed, acceleration, asynchronous))
+            controller.require_link()
+            if controller.safety_mode != 1:
+                return False
+            controller.tcp_pose = list(pose)
+            controller.controller_time_s += 1.0
+            return True
+
+    return RTDEControlInterface
+
+
+def _receive_class(controller: FakeURController) -> type:
+    class RTDEReceiveInterface:
+        """ur-rtde's receive interface, over ``controller``."""
+
+        def __init__(
+            self,
+            hostname: str,
+            frequency: float = -1.0,
+            variables: Sequence[str] = (),
+            verbose: bool = False,
+            use_upper_range_registers: bool = False,
+            rt_priority: int = 0,
+        ) -> None:
+            controller.record("receive", "__init__", (hostname, frequency))
+            if controller.refuse_connection:
+                raise RuntimeError("One of the RTDE input registers are already in use!")
+
+        def isConnected(self) -> bool:
+            return controller.link_up
+
+        def reconnect(self) -> bool:
+            controller.record("receive", "reconnect", ())
+            return controller.reconnect()
+
+        def disconnect(self) -> None:
+            controller.record("receive", "disconnect", ())
+
+        def getActualTCPPose(self) -> list[float]:
+            controller.require_link()
+            return list(controller.tcp_pose)
+
+        def getActualTCPForce(self) -> list[float]:
+            controller.require_link()
+            return list(controller.tcp_force)
+
+        def getActualQ(self) -> list[float]:
+            controller.require_link()
+            return list(controller.q)
+
+        def getTimestamp(self) -> float:
+            controller.require_link()
+            controller.controller_time_s += 0.002  # the controller publishes at 500 Hz
+            return controller.controller_time_s
+
+        def getSafetyMode(self) -> int:
+            return controller.safety_mode
+
+        def getRobotMode(self) -> int:
+            return controller.robot_mode
+
+        def isProtectiveStopped(self) -> bool:
+            return controller.safety_mode == 3
+
+        def isEmergencyStopped(self) -> bool:
+            return controller.safety_mode in (6, 7)
+
+    return RTDEReceiveInterface
+
+
+# NatNet ----------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RigidBodyFrame:
+    """One rigid body in a NatNet frame: position (m), Motive's quaternion order ``(qx, qy, qz, qw)``."""
+
+    id_num: int
+    position: tuple[float, float, float]
+    rotation_xyzw: tuple[float, float, float, float]
+    tracking_valid: bool
+    marker_error: float = 0.0001
+
+
+def natnet_frame_packet(frame_number: int, bodies: Sequence[RigidBodyFrame], timestamp_s: float) -> bytes:
+    """The body of a NatNet 3.1 frame-of-data packet (without the 4-byte message header) holding ``bodies``.
+
+    Parse it with ``natnet.DataFrame.read_from_buffer(natnet.PacketBuffer(packet), Version(3, 1))``.
+    """
+    out = bytearray(struct.pack("<I", frame_number))
+    out += struct.pack("<I", 0)  # marker sets
+    out += struct.pack("<I", 0)  # unlabeled markers
+    out += struct.pack("<I", len(bodies))
+    for body in bodies:
+        out += struct.pack("<I3f4ff", body.id_num, *body.position, *body.rotation_xyzw, body.marker_error)
+        out += struct.pack("<H", 0x01 if body.tracking_valid else 0x00)
+    out += struct.pack("<I", 0)  # skeletons
+    out += struct.pack("<I", 0)  # labeled markers
+    out += struct.pack("<I", 0)  # force plates
+    out += struct.pack("<I", 0)  # devices
+    out += struct.pack("<II", 0, 0)  # timecode, sub-frame
+    out += struct.pack("<d", timestamp_s)
+    out += struct.pack("<QQQ", 0, 0, 0)  # camera mid-exposure, data received, transmit
+    out += struct.pack("<H", 0)  # frame parameters
+    return bytes(out)
+
+
+def parse_natnet_frame(packet: bytes) -> Any:
+    """``natnet.DataFrame`` parsed by the natnet package itself from ``natnet_frame_packet`` bytes."""
+    import natnet
+    from natnet.packet_buffer import PacketBuffer
+
+    return natnet.DataFrame.read_from_buffer(PacketBuffer(packet), natnet.Version(3, 1))
+
+
+class FakeNatNetClient:
+    """The ``natnet.NatNetClient`` surface the tracker uses; ``emit(data_frame)`` delivers a frame as the client's
+    data thread would (on the caller's thread)."""
+
+    def __init__(
+        self,
+        server_ip_address: str = "127.0.0.1",
+        local_ip_address: str = "127.0.0.1",
+        multicast_address: str = "239.255.42.99",
+        command_port: int = 1510,
+        data_port: int = 1511,
+        use_multicast: bool = True,
+        *,
+        reachable: bool = True,
+    ) -> None:
+        self.reachable = reachable
+        self._connected = False
+        self._async = False
+        import natnet
+
+        self.on_data_frame_received_event = natnet.Event()  # the package's own event class
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    def connect(self, timeout: float = 5.0) -> None:
+        if not self.reachable:
+            raise TimeoutError()
+        self._connected = True
+
+    def run_async(self) -> None:
+        self._async = True
+
+    def shutdown(self) -> None:
+        self._async = False
+        self._connected = False
+
+    def emit(self, data_frame: Any) -> None:
+        if self._connected and self._async:
+            self.on_data_frame_received_event.call(data_frame)
+
+
+# Clarius ---------------------------------------------------------------------------------------------------------
+
+_FAKE_PYCLARIUSCAST = '''
+"""Stand-in for the Clarius Cast Python wrapper: the real module's class, methods and callback signatures."""
+import threading
+
+instances = []
+REACHABLE = True  # set False to make connect() fail like a probe that is not on the network
+
+
+class Caster:
+    def __init__(self, newProcessedImage, newRawImage, newSpectrumImage, newImuData, freezeFn, buttonsFn):
+        self._processed = newProcessedImage
+        self._freeze = freezeFn
+        self.initialised = False
+        self.connected_to = None
+        self.destroyed = False
+        instances.append(self)
+
+    def init(self, path, width, height):
+        self.initialised = True
+        self.size = (width, height)
+        return True
+
+    def connect(self, ip, port, cert):
+        if not REACHABLE:
+            return False
+        self.connected_to = (ip, port, cert)
+        return True
+
+    def disconnect(self):
+        self.connected_to = None
+        return True
+
+    def destroy(self):
+        self.destroyed = True
+
+    def emit(self, image, width, height, sz, micronsPerPixel, timestamp):
+        """Deliver one processed image on a library thread, as libcast does, and wait for it to be handed over."""
+        thread = threading.Thread(
+            target=self._processed, args=(image, width, height, sz, micronsPerPixel, timestamp, 0.0, [])
+        )
+        thread.start()
+        thread.join()
+'''
+
+
+def write_fake_pyclariuscast(folder: Path) -> Path:
+    """Write a fake ``pyclariuscast.py`` into ``folder`` (created if needed); returns its path."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "pyclariuscast.py"
+    path.write_text(textwrap.dedent(_FAKE_PYCLARIUSCAST).lstrip(), encoding="utf-8")
+    return path
+
+
+def bgra_bytes(grey: np.ndarray) -> bytes:
+    """A grey uint8 image (rows, cols) as the BGRA bytes Clarius Cast delivers for a processed image."""
+    rows, cols = grey.shape
+    out = np.empty((rows, cols, 4), dtype=np.uint8)
+    out[..., 0] = out[..., 1] = out[..., 2] = grey
+    out[..., 3] = 255
+    return out.tobytes()

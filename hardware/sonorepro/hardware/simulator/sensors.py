@@ -1,0 +1,386 @@
+"""Simulated sensors on the probe: a 1 kHz force/torque sensor, a ~120 Hz optical tracker and a 25 fps scanner.
+
+Each one samples the world's physics state at its own rate while it is connected, stamps samples with the world's
+clock, keeps them in a bounded buffer (overflow counted in ``dropped``) and hands them out through ``drain`` and
+``latest`` exactly as the real drivers in ``sonorepro.hardware.drivers`` do. The world calls the ``_sample_*``
+hooks from its physics step; nothing here advances time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Generic, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sonorepro import geometry
+from sonorepro.hardware.interfaces import (
+    DeviceNotConnectedError,
+    Pose,
+    PoseSample,
+    UltrasoundFrame,
+    Wrench,
+    WrenchSample,
+)
+
+if TYPE_CHECKING:
+    from sonorepro.hardware.simulator.tissue import Contact, TissueModel
+    from sonorepro.hardware.simulator.ultrasound_image import BModeRenderer
+
+FloatArray = NDArray[np.float64]
+SampleT = TypeVar("SampleT")
+
+_NOISE_BLOCK = 1024
+
+
+class ForceTorqueNoise:
+    """Additive error of a force/torque sensor: white noise plus a bias that drifts as a slow random walk.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of randomness (one per device, so devices do not perturb each other's streams).
+    force_sd_n, torque_sd_nm : float
+        Standard deviation of the white noise per axis (N, N·m).
+    initial_bias_sd_n, initial_bias_sd_nm : float
+        Standard deviation of the bias at start-up per axis (N, N·m): what zeroing removes.
+    drift_n_per_sqrt_s, drift_nm_per_sqrt_s : float
+        Random-walk intensity of the bias (N/sqrt(s), N·m/sqrt(s)): after ``t`` seconds the bias has moved by
+        about ``drift * sqrt(t)`` per axis.
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        *,
+        force_sd_n: float,
+        torque_sd_nm: float,
+        initial_bias_sd_n: float,
+        initial_bias_sd_nm: float,
+        drift_n_per_sqrt_s: float,
+        drift_nm_per_sqrt_s: float,
+    ) -> None:
+        for name, value in (
+            ("force_sd_n", force_sd_n),
+            ("torque_sd_nm", torque_sd_nm),
+            ("initial_bias_sd_n", initial_bias_sd_n),
+            ("initial_bias_sd_nm", initial_bias_sd_nm),
+            ("drift_n_per_sqrt_s", drift_n_per_sqrt_s),
+            ("drift_nm_per_sqrt_s", drift_nm_per_sqrt_s),
+        ):
+            if not (np.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        self._rng = rng
+        self._noise_sd = np.array([force_sd_n] * 3 + [torque_sd_nm] * 3)
+        self._drift = np.array([drift_n_per_sqrt_s] * 3 + [drift_nm_per_sqrt_s] * 3)
+        self.bias = rng.standard_normal(6) * np.array([initial_bias_sd_n] * 3 + [initial_bias_sd_nm] * 3)
+        self._block = np.empty((0, 12))
+        self._next = 0
+        # Per-block products of the normals with the noise and drift scales, computed once per block of draws
+        # instead of once per sample (the same numbers: each is one elementwise product either way).
+        self._white = np.empty((0, 6))
+        self._walk = np.empty((0, 6))
+        self._walk_dt_s = 0.0
+
+    def step(self, dt_s: float) -> FloatArray:
+        """Advance the bias by ``dt_s`` seconds and return this sample's error, shape (6,): force N, torque N·m."""
+        if self._next >= len(self._block):
+            # Drawing normals in blocks keeps the 1 kHz path cheap; the stream is the same as drawing one by one
+            # for a given seed and block size.
+            self._block = self._rng.standard_normal((_NOISE_BLOCK, 12))
+            self._next = 0
+            self._white = self._noise_sd * self._block[:, :6]
+            self._walk = self._drift * math.sqrt(dt_s) * self._block[:, 6:]
+            self._walk_dt_s = dt_s
+        i = self._next
+        self._next += 1
+        if dt_s != self._walk_dt_s:  # a step of another length (rare): scale its drift on its own
+            self._walk[i:] = self._drift * math.sqrt(dt_s) * self._block[i:, 6:]
+            self._walk_dt_s = dt_s
+        self.bias = self.bias + self._walk[i]
+        return self.bias + self._white[i]
+
+
+class _BufferedDevice(Generic[SampleT]):
+    """Connection state and a bounded sample buffer, shared by the simulated sensors."""
+
+    def __init__(self, name: str, capacity: int, sync: Callable[[], None]) -> None:
+        if capacity < 1:
+            raise ValueError(f"{name} buffer capacity must be >= 1 sample, got {capacity}")
+        self.name = name
+        self._buffer: deque[SampleT] = deque(maxlen=capacity)
+        self._latest: SampleT | None = None
+        self._connected = False
+        self._dropped = 0
+        self._sync = sync
+        self.disconnected_at_ns: int | None = None
+
+    def connect(self) -> None:
+        """Open the (simulated) connection; sampling starts at the next physics step."""
+        self._connected = True
+        self._buffer.clear()
+        self._dropped = 0
+        self.disconnected_at_ns = None
+
+    def disconnect(self) -> None:
+        """Close the connection; safe to call twice."""
+        self._connected = False
+
+    @property
+    def connected(self) -> bool:
+        """True while connected (a Disconnect fault turns it False)."""
+        return self._connected
+
+    @property
+    def dropped(self) -> int:
+        """Samples lost since connect: buffer overflow and injected losses."""
+        return self._dropped
+
+    def drain(self) -> list[SampleT]:
+        """Every buffered sample, oldest first; raises ``DeviceNotConnectedError`` when disconnected."""
+        self._sync()
+        self._require_connected()
+        # popleft one by one: atomic, so a sample the physics appends meanwhile (another thread, real time) stays
+        # for the next drain instead of being cleared unseen.
+        buffer = self._buffer
+        return [buffer.popleft() for _ in range(len(buffer))]
+
+    def latest(self) -> SampleT | None:
+        """The newest sample, or None before the first one; raises ``DeviceNotConnectedError`` when disconnected."""
+        self._sync()
+        self._require_connected()
+        return self._latest
+
+    def _require_connected(self) -> None:
+        if not self._connected:
+            when = "" if self.disconnected_at_ns is None else f" (connection lost at t={self.disconnected_at_ns} ns)"
+            raise DeviceNotConnectedError(f"simulated {self.name} is not connected{when}; call connect() first")
+
+    def _lose_connection(self, t_ns: int) -> None:
+        self._connected = False
+        self.disconnected_at_ns = t_ns
+
+    def _push(self, sample: SampleT) -> None:
+        if len(self._buffer) == self._buffer.maxlen:
+            self._dropped += 1
+        self._buffer.append(sample)
+        self._latest = sample
+
+    def _count_lost(self) -> None:
+        self._dropped += 1
+
+
+@dataclass(frozen=True, slots=True)
+class WrenchSensorConfig:
+    """The hand-held HEX 12: noise (N, N·m), bias drift, buffer size (samples)."""
+
+    force_sd_n: float = 0.06
+    torque_sd_nm: float = 0.002
+    initial_bias_sd_n: float = 0.05  # the recorder tares at start-up, so what is left is small
+    initial_bias_sd_nm: float = 0.001
+    drift_n_per_sqrt_s: float = 0.01
+    drift_nm_per_sqrt_s: float = 0.0003
+    capacity: int = 5000
+
+
+class SimulatedWrenchSensor(_BufferedDevice[WrenchSample]):
+    """A 1 kHz force/torque sensor on the probe (``WrenchSensor``), like the HEX 12 on the CoLeCT probe.
+
+    It measures in frame ``"sensor"`` (the probe frame: z along the probe axis into the patient) with the reaction
+    convention: the tissue pushes the probe back, so force z is negative while pressing. Torque is about the probe
+    tip (the tissue's force acts there), so it carries only noise and drift.
+    """
+
+    frame = "sensor"
+
+    def __init__(self, rng: np.random.Generator, sync: Callable[[], None], config: WrenchSensorConfig) -> None:
+        super().__init__("wrench sensor", config.capacity, sync)
+        self._noise = ForceTorqueNoise(
+            rng,
+            force_sd_n=config.force_sd_n,
+            torque_sd_nm=config.torque_sd_nm,
+            initial_bias_sd_n=config.initial_bias_sd_n,
+            initial_bias_sd_nm=config.initial_bias_sd_nm,
+            drift_n_per_sqrt_s=config.drift_n_per_sqrt_s,
+            drift_nm_per_sqrt_s=config.drift_nm_per_sqrt_s,
+        )
+
+    @property
+    def bias(self) -> FloatArray:
+        """The current bias (6,) (ground truth, for tests): force N then torque N·m, sensor frame."""
+        return self._noise.bias.copy()
+
+    def _sample(self, t_ns: int, dt_s: float, force_on_probe_base: FloatArray, R_base_probe: FloatArray) -> None:
+        error = self._noise.step(dt_s)  # the bias drifts whether or not anybody listens
+        if not self._connected:
+            return
+        force = R_base_probe.T @ force_on_probe_base + error[:3]
+        self._push(WrenchSample(t_ns, Wrench(force=force, torque=error[3:].copy(), frame=self.frame)))
+
+
+@dataclass(frozen=True, slots=True)
+class TrackerConfig:
+    """The optical tracker: rate (Hz), noise, random dropouts, buffer size (samples).
+
+    ``dropout_start_probability`` is the chance per sample that a dropout burst starts; bursts last a geometric
+    number of samples with mean ``dropout_mean_samples`` (markers hidden by the hand for a moment).
+    """
+
+    rate_hz: float = 120.0
+    position_sd_m: float = 0.0002
+    orientation_sd_rad: float = 0.001
+    dropout_start_probability: float = 0.002
+    dropout_mean_samples: float = 12.0
+    capacity: int = 1200
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.rate_hz <= 1000.0:
+            raise ValueError(f"tracker rate_hz must be in [1, 1000] (the physics runs at 1 kHz), got {self.rate_hz}")
+        if not 0.0 <= self.dropout_start_probability < 1.0:
+            raise ValueError(f"dropout_start_probability must be in [0, 1), got {self.dropout_start_probability}")
+        if self.dropout_mean_samples < 1.0:
+            raise ValueError(f"dropout_mean_samples must be >= 1, got {self.dropout_mean_samples}")
+
+
+class SimulatedTracker(_BufferedDevice[PoseSample]):
+    """An optical tracker following the probe tip (``PoseTracker``) in the tracker frame.
+
+    A lost sample has ``valid=False`` and carries the last good pose, never an invented one; before the first good
+    sample nothing is reported at all. ``T_tracker_base`` places the robot base in the tracker's world frame.
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        sync: Callable[[], None],
+        config: TrackerConfig,
+        lost_by_plan: Callable[[int], bool],
+        T_tracker_base: Pose | None = None,
+    ) -> None:
+        super().__init__("tracker", config.capacity, sync)
+        self._config = config
+        self._rng = rng
+        self._lost_by_plan = lost_by_plan
+        self._period_ns = round(1e9 / config.rate_hz)
+        self._next_ns: int | None = None
+        self._burst_left = 0
+        self._last_good: Pose | None = None
+        self._T = T_tracker_base
+
+    def connect(self) -> None:
+        """Open the connection; the first sample comes at the next physics step."""
+        super().connect()
+        self._next_ns = None
+        self._burst_left = 0
+
+    def _sample(self, t_ns: int, position_base: FloatArray, orientation_base: FloatArray) -> None:
+        if not self._connected:
+            return
+        if self._next_ns is None:
+            self._next_ns = t_ns
+        if t_ns < self._next_ns:
+            return
+        # Sample times follow the nominal rate; each is stamped at the physics step that measured it.
+        self._next_ns += self._period_ns
+        if self._burst_left == 0 and self._rng.random() < self._config.dropout_start_probability:
+            self._burst_left = int(self._rng.geometric(1.0 / self._config.dropout_mean_samples))
+        lost = self._burst_left > 0 or self._lost_by_plan(t_ns)
+        if self._burst_left > 0:
+            self._burst_left -= 1
+        if lost:
+            if self._last_good is not None:
+                self._push(PoseSample(t_ns, self._last_good, valid=False))
+            return
+        position = position_base + self._config.position_sd_m * self._rng.standard_normal(3)
+        wobble = geometry.from_rotvec(self._config.orientation_sd_rad * self._rng.standard_normal(3))
+        orientation = geometry.multiply(wobble, orientation_base)
+        if self._T is not None:
+            position = self._T.position + geometry.rotate(self._T.orientation, position)
+            orientation = geometry.multiply(self._T.orientation, orientation)
+        pose = Pose(position=position, orientation=orientation)
+        self._last_good = pose
+        self._push(PoseSample(t_ns, pose, valid=True))
+
+
+@dataclass(frozen=True, slots=True)
+class UltrasoundConfig:
+    """The scanner: frame rate (Hz), image size and field of view, buffer size (frames)."""
+
+    rate_hz: float = 25.0
+    rows: int = 256
+    cols: int = 256
+    depth_m: float = 0.04
+    width_m: float = 0.038
+    capacity: int = 8
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.rate_hz <= 100.0:
+            raise ValueError(f"ultrasound rate_hz must be in [1, 100], got {self.rate_hz}")
+
+
+class SimulatedUltrasound(_BufferedDevice[UltrasoundFrame]):
+    """A B-mode scanner (``UltrasoundSource``) whose frames come from SIM-TISSUE's ``BModeRenderer``.
+
+    Frames are rendered only while connected (rendering is the expensive part of the simulator). The buffer is
+    short: old frames are dropped, never queued without bound, as a live scanner does.
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        sync: Callable[[], None],
+        config: UltrasoundConfig,
+        tissue: TissueModel,
+        renderer_factory: Callable[[], BModeRenderer],
+        lost_by_plan: Callable[[int], bool],
+        drop_probability: float,
+    ) -> None:
+        super().__init__("ultrasound", config.capacity, sync)
+        self._rng = rng
+        self._tissue = tissue
+        self._renderer_factory = renderer_factory
+        self._renderer: BModeRenderer | None = None
+        self._lost_by_plan = lost_by_plan
+        self._drop_probability = drop_probability
+        self._period_ns = round(1e9 / config.rate_hz)
+        self._next_ns: int | None = None
+        self.frames_rendered = 0
+
+    @property
+    def mm_per_pixel(self) -> tuple[float, float]:
+        """(row spacing, column spacing) in millimetres."""
+        return self.renderer.mm_per_pixel
+
+    @property
+    def renderer(self) -> BModeRenderer:
+        """The B-mode renderer, built on first use (its set-up is the expensive part)."""
+        if self._renderer is None:
+            self._renderer = self._renderer_factory()
+        return self._renderer
+
+    def connect(self) -> None:
+        """Open the connection; the first frame comes at the next physics step."""
+        super().connect()
+        self._next_ns = None
+        _ = self.renderer
+
+    def _sample(self, t_ns: int, t_s: float, tip: FloatArray, probe_axis: FloatArray, contact: Contact) -> None:
+        if not self._connected:
+            return
+        if self._next_ns is None:
+            self._next_ns = t_ns
+        if t_ns < self._next_ns:
+            return
+        self._next_ns += self._period_ns
+        if self._lost_by_plan(t_ns) or (self._drop_probability > 0.0 and self._rng.random() < self._drop_probability):
+            self._count_lost()
+            return
+        sections = self._tissue.cross_section(tip, probe_axis, contact.indentation_m, t_s)
+        renderer = self.renderer
+        image = renderer.render(tip, probe_axis, contact, sections)
+        self.frames_rendered += 1
+        self._push(UltrasoundFrame(t_ns, image, renderer.mm_per_pixel))
