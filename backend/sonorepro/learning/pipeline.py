@@ -1,0 +1,294 @@
+"""Demonstrations in, trained per-patient force model out (paper Sections III-A to III-B, DESIGN.md steps 1-4).
+
+``train_force_model`` prepares every demonstration, picks the medoid by Soft-DTW distance on a normalised
+(force, progress) feature as the reference, aligns the others to it (phase input), fits a GMM on the joint
+[normalised input, force] data, evaluates GMR at N reference points of the reference scan and fits a KMP there.
+The KMP hyperparameters and the GMM size are chosen by leave-one-demonstration-out cross-validation: each held-out
+demonstration's force is predicted from its own scan state, so ``sigma_f`` is never tuned by hand per unit.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sonorepro.learning.demonstration import Demonstration
+from sonorepro.learning.errors import DemonstrationError
+from sonorepro.learning.gmm import DEFAULT_REG_COVAR, GaussianMixtureParams, fit_gmm, gmr
+from sonorepro.learning.inputs import DEFAULT_INPUT_KIND, check_input_kind, demo_inputs
+from sonorepro.learning.kmp import KMP
+from sonorepro.learning.model import ForceModel, Pause, library_version
+from sonorepro.learning.preprocessing import DEFAULT_RATE_HZ, PreparedDemonstration, prepare
+from sonorepro.learning.softdtw import align_to_reference, medoid_index, pairwise_soft_dtw
+
+FloatArray = NDArray[np.float64]
+Progress = Callable[[str], None]
+
+#: Soft-DTW smoothing on the normalised (force, progress) feature; the paper's 2.5 was on raw units.
+ALIGN_GAMMA = 0.1
+#: Alignment runs on every ALIGN_STEP-th sample (25 Hz at the 50 Hz grid): timing to 40 ms, 4x less work.
+ALIGN_STEP = 2
+#: GMM training data every GMM_STEP-th sample (25 Hz): the 5 Hz low-passed force hardly changes in 40 ms (every
+#: 4th sample was 20 % worse on the simulator's compression scans).
+GMM_STEP = 2
+#: EM iterations of a fold's GMM, warm-started from the GMM on all demonstrations.
+WARM_EM_ITERATIONS = 10
+#: A still segment shorter than this (s) is a hesitation, not a pause the robot should copy.
+MIN_PAUSE_S = 0.5
+#: Reference points per second of reference scan, clipped to the paper's N = 30..180.
+POINTS_PER_S = 8.0
+N_POINTS_RANGE = (30, 180)
+
+
+@dataclass(frozen=True)
+class SearchGrid:
+    """Hyperparameters tried by cross-validation. ``length_scales`` are in normalised input units
+    (``sigma_f = 1 / (2 l^2)``); ``lam_c`` is chosen afterwards by held-out Gaussian log-likelihood."""
+
+    length_scales: tuple[float, ...] = (0.04, 0.08, 0.16, 0.32)
+    lams: tuple[float, ...] = (1e-3, 1e-2, 1e-1)
+    n_components: tuple[int, ...] = (8, 12, 16)
+    lam_cs: tuple[float, ...] = (1.0, 10.0, 100.0, 1000.0)
+
+
+def _quiet(_: str) -> None:
+    return None
+
+
+def _alignment_feature(demo: PreparedDemonstration, force_scale: float) -> FloatArray:
+    progress = demo.arclength_m / max(float(demo.arclength_m[-1]), 1e-3)
+    return np.stack([demo.force / force_scale, progress], axis=1)[::ALIGN_STEP]
+
+
+class _Trainer:
+    """State shared by the folds of one training run (prepared demos, Soft-DTW distances, cached alignments)."""
+
+    def __init__(self, prepared: list[PreparedDemonstration], input_kind: str, random_state: int) -> None:
+        self.prepared = prepared
+        self.kind = input_kind
+        self.random_state = random_state
+        scale = float(np.std(np.concatenate([p.force for p in prepared]))) or 1.0
+        self.features = [_alignment_feature(p, scale) for p in prepared]
+        self.distances = pairwise_soft_dtw(self.features, ALIGN_GAMMA) if len(prepared) > 1 else np.zeros((1, 1))
+        self._aligned_time: dict[tuple[int, int], FloatArray] = {}
+
+    def aligned_time(self, demo: int, ref: int) -> FloatArray:
+        """For each sample of ``demo``, the reference time it is matched to (s), by Soft-DTW alignment."""
+        key = (demo, ref)
+        if key not in self._aligned_time:
+            d, r = self.prepared[demo], self.prepared[ref]
+            if demo == ref:
+                self._aligned_time[key] = d.t_s
+            else:
+                # Fractional demo index for each reference sample, inverted to a reference time per demo sample.
+                idx = align_to_reference(self.features[demo], self.features[ref], ALIGN_GAMMA) * ALIGN_STEP
+                ref_t = r.t_s[::ALIGN_STEP]
+                order = np.maximum.accumulate(idx) + np.arange(idx.size) * 1e-9  # strictly increasing for interp
+                self._aligned_time[key] = np.interp(np.arange(d.t_s.size), order, ref_t)
+        return self._aligned_time[key]
+
+    def training_data(self, members: Sequence[int], ref: int) -> FloatArray:
+        """Joint raw [inputs, force] rows of the member demonstrations (phase: on the reference's time line)."""
+        blocks = []
+        for k in members:
+            t = self.aligned_time(k, ref) if self.kind == "phase" else None
+            x = demo_inputs(self.kind, self.prepared[k], t)
+            blocks.append(np.c_[x, self.prepared[k].force][::GMM_STEP])
+        return np.concatenate(blocks)
+
+    def normaliser(self, ref: int) -> tuple[FloatArray, FloatArray]:
+        """Offset and scale of the raw inputs: unit range over the reference scan (its duration for dwell)."""
+        r = self.prepared[ref]
+        length = max(float(r.arclength_m[-1]), 1e-3)
+        if self.kind == "phase":
+            return np.zeros(1), np.array([r.duration_s])
+        if self.kind == "position":
+            return np.zeros(1), np.array([max(float(np.ptp(r.position[:, 0])), 1e-3)])
+        if self.kind == "arclength":
+            return np.zeros(1), np.array([length])
+        return np.zeros(2), np.array([length, r.duration_s])
+
+    def reference_inputs(self, ref: int) -> FloatArray:
+        """Raw inputs of the N reference points, evenly spaced in time along the reference scan."""
+        r = self.prepared[ref]
+        n = int(np.clip(round(r.duration_s * POINTS_PER_S), *N_POINTS_RANGE))
+        idx = np.round(np.linspace(0, r.t_s.size - 1, n)).astype(int)
+        return demo_inputs(self.kind, r)[idx]
+
+    def gmr_points(
+        self, members: Sequence[int], ref: int, n_components: int, init: GaussianMixtureParams | None = None
+    ) -> tuple[tuple[FloatArray, ...], GaussianMixtureParams]:
+        """Normalised reference inputs, GMR means/covariances there, offset and scale, from a GMM fitted on the
+        members' data (warm-started from ``init`` when given); also returns the GMM."""
+        offset, scale = self.normaliser(ref)
+        data = self.training_data(members, ref)
+        data[:, :-1] = (data[:, :-1] - offset) / scale
+        params = fit_gmm(
+            data,
+            min(n_components, data.shape[0] // 10),
+            reg_covar=DEFAULT_REG_COVAR,
+            random_state=self.random_state,
+            init=init,
+            max_iter=100 if init is None else WARM_EM_ITERATIONS,
+        )
+        s = (self.reference_inputs(ref) - offset) / scale
+        mean, cov = gmr(params.weights, params.means, params.covariances, s)
+        return (s, mean, cov, offset, scale), params
+
+
+def train_force_model(
+    demos: Sequence[Demonstration],
+    *,
+    input_kind: str = DEFAULT_INPUT_KIND,
+    random_state: int = 0,
+    progress: Progress | None = None,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    grid: SearchGrid | None = None,
+) -> ForceModel:
+    """Train a per-patient force model from demonstrations of one scan.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+        At least two (cross-validation holds one out at a time); more than about 5 is better.
+    input_kind : str
+        KMP input, one of ``INPUT_KINDS``; the default measured best on compression scans.
+    random_state : int
+        Seed of the GMM initialisation.
+    progress : callable, optional
+        Receives one human-readable line per step (the CLI prints them to stderr).
+    rate_hz : float
+        Resampling grid rate.
+    grid : SearchGrid, optional
+        Hyperparameters to try.
+
+    Returns
+    -------
+    ForceModel
+        With ``provenance`` holding the demonstration hashes, the chosen hyperparameters and the CV error.
+    """
+    from threadpoolctl import threadpool_limits  # installed with scikit-learn
+
+    check_input_kind(input_kind)
+    if len(demos) < 2:
+        raise DemonstrationError(f"need at least 2 demonstrations to cross-validate, got {len(demos)}")
+    # Every matrix here is small (N <= 180, a few dimensions): BLAS threads cost more to wake than they save.
+    with threadpool_limits(limits=1):
+        return _train(demos, input_kind, random_state, progress or _quiet, rate_hz, grid or SearchGrid())
+
+
+def _train(
+    demos: Sequence[Demonstration],
+    input_kind: str,
+    random_state: int,
+    report: Progress,
+    rate_hz: float,
+    search: SearchGrid,
+) -> ForceModel:
+    prepared = [prepare(d, rate_hz=rate_hz) for d in demos]
+    report(f"prepared {len(prepared)} demonstrations at {rate_hz:g} Hz")
+    trainer = _Trainer(prepared, input_kind, random_state)
+    everyone = list(range(len(prepared)))
+    ref = medoid_index(trainer.distances)
+    report(f"reference: demonstration {ref} (Soft-DTW medoid)")
+
+    # One GMM per size on all demonstrations; each fold refines it on its own members (a warm start: the held-out
+    # demonstration only shaped the initial guess, EM then moves the mixture to the members' data).
+    full = [trainer.gmr_points(everyone, ref, n) for n in search.n_components]
+    combos = list(itertools.product(search.length_scales, search.lams))
+    errors = np.zeros((len(search.n_components), len(combos)))
+    fold_cache: dict[tuple[int, int], tuple[FloatArray, ...]] = {}
+    for held_out in everyone:
+        members = [k for k in everyone if k != held_out]
+        fold_ref = medoid_index(trainer.distances, members)
+        target = prepared[held_out].force
+        for c, n_comp in enumerate(search.n_components):
+            (s, mean, cov, offset, scale), _ = trainer.gmr_points(members, fold_ref, n_comp, full[c][1])
+            fold_cache[(held_out, c)] = (s, mean, cov, offset, scale)
+            queries = (demo_inputs(input_kind, prepared[held_out]) - offset) / scale
+            for j, (length, lam) in enumerate(combos):
+                kmp = KMP(1.0 / (2.0 * length**2), lam, 1.0).fit(s, mean, cov)
+                pred = kmp.predict_mean(queries)[:, 0]
+                errors[c, j] += float(np.sqrt(np.mean((pred - target) ** 2))) / len(everyone)
+        report(f"cross-validation fold {held_out + 1}/{len(everyone)} done")
+    c_best, j_best = np.unravel_index(int(np.argmin(errors)), errors.shape)
+    length, lam = combos[j_best]
+    sigma_f = 1.0 / (2.0 * length**2)
+    n_comp = search.n_components[c_best]
+
+    # lam_c only shapes the variance: pick the one whose predictive variance best explains the held-out errors.
+    nll = np.zeros(len(search.lam_cs))
+    for held_out in everyone:
+        s, mean, cov, offset, scale = fold_cache[(held_out, int(c_best))]
+        queries = (demo_inputs(input_kind, prepared[held_out]) - offset) / scale
+        for i, lam_c in enumerate(search.lam_cs):
+            m, v = KMP(sigma_f, lam, lam_c).fit(s, mean, cov).predict(queries)
+            var = np.maximum(v[:, 0, 0], 1e-6)
+            nll[i] += float(
+                np.mean(0.5 * np.log(2 * np.pi * var) + 0.5 * (m[:, 0] - prepared[held_out].force) ** 2 / var)
+            )
+    lam_c = search.lam_cs[int(np.argmin(nll))]
+    report(
+        f"chosen: length scale {length:g} (sigma_f {sigma_f:.4g}), lam {lam:g}, lam_c {lam_c:g}, "
+        f"{n_comp} GMM components; CV RMSE {errors[c_best, j_best]:.3f} N"
+    )
+
+    s, mean, cov, offset, scale = full[int(c_best)][0]  # the GMM on every demonstration, at the reference
+    kmp = KMP(sigma_f, lam, lam_c).fit(s, mean, cov)
+    r = prepared[ref]
+    model = ForceModel(
+        input_kind=input_kind,
+        kmp=kmp,
+        input_offset=offset,
+        input_scale=scale,
+        reference_t_s=r.t_s,
+        reference_arclength_m=r.arclength_m,
+        reference_dwell_s=r.dwell_s,
+        pauses=[],
+        provenance={
+            "demo_sha256": [d.sha256 for d in demos],
+            "reference_demo": ref,
+            "hyperparameters": {
+                "sigma_f": sigma_f,
+                "length_scale": length,
+                "lam": lam,
+                "lam_c": lam_c,
+                "n_components": n_comp,
+                "n_reference_points": int(s.shape[0]),
+                "rate_hz": rate_hz,
+                "random_state": random_state,
+            },
+            "cv_rmse_n": float(errors[c_best, j_best]),
+            "training_mean_force_n": float(np.mean(np.concatenate([p.force for p in prepared]))),
+            "cv_grid": {
+                "length_scales": list(search.length_scales),
+                "lams": list(search.lams),
+                "n_components": list(search.n_components),
+                "lam_cs": list(search.lam_cs),
+            },
+            "library_version": library_version(),
+        },
+    )
+    model.pauses = find_pauses(model)
+    report(f"trained: {model.duration_s:.1f} s, {model.path_length_m * 1000:.0f} mm, {len(model.pauses)} pauses")
+    return model
+
+
+def find_pauses(model: ForceModel, min_pause_s: float = MIN_PAUSE_S) -> list[Pause]:
+    """The reference scan's still segments longer than ``min_pause_s``, with the model's peak force in each."""
+    t, dwell = model.reference_t_s, model.reference_dwell_s
+    still = np.concatenate([[0], (dwell > 0).astype(int), [0]])
+    starts, stops = np.flatnonzero(np.diff(still) == 1), np.flatnonzero(np.diff(still) == -1)
+    pauses = []
+    for a, b in zip(starts, stops, strict=True):
+        start_s = float(t[max(int(a) - 1, 0)])  # dwell is 0 on the last moving sample: the pause starts there
+        end_s = float(t[b - 1])
+        if end_s - start_s < min_pause_s:
+            continue
+        mean, _ = model.predict_along_reference(t[a:b])
+        pauses.append(Pause(start_s, end_s, float(model.reference_arclength_m[a]), float(mean.max())))
+    return pauses

@@ -1,0 +1,144 @@
+"""Speed of the learning library: KMP fit and queries, Soft-DTW beside tslearn, the whole pipeline.
+
+Run: ``.venv/bin/python benchmarks/learning.py [--source sim|synthetic]``. Goals (issue 2): KMP fit at N=1000,
+O=3 under 1 s; single-point mean query under 20 us; whole pipeline on 10 demonstrations of 20 s at 1 kHz under 10 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _learning_demos import demo_paths, simulator_available
+
+
+def _best(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def _latency_us(fn, n: int = 20000) -> tuple[float, float]:
+    for _ in range(1000):
+        fn()
+    samples = np.empty(n)
+    clock = time.perf_counter_ns
+    for i in range(n):
+        start = clock()
+        fn()
+        samples[i] = clock() - start
+    return float(np.median(samples) / 1e3), float(np.percentile(samples, 99) / 1e3)
+
+
+def bench_kmp() -> None:
+    from sonorepro.learning import KMP
+
+    rng = np.random.default_rng(0)
+    n, o = 1000, 3
+    s = np.sort(rng.uniform(0, 1, (n, 1)), axis=0)
+    mu = np.c_[np.sin(6 * s), np.cos(4 * s), s**2]
+    cov = np.repeat(np.eye(o)[None] * 0.1, n, axis=0)
+    kmp = KMP(sigma_f=2000.0, lam=1e-2, lam_c=10.0)
+    fit = _best(lambda: kmp.fit(s, mu, cov), 3)
+    print(f"KMP fit, N={n}, O={o}, covariances 0.1 I:        {fit * 1e3:8.1f} ms   (goal < 1000 ms; one shared factor)")
+    distinct = cov * np.array([1.0, 2.0, 3.0])[None, :, None]
+    fit_d = _best(lambda: KMP(2000.0, 1e-2, 10.0).fit(s, mu, distinct), 2)
+    print(f"KMP fit, N={n}, O={o}, distinct diagonal:       {fit_d * 1e3:8.1f} ms   (three N x N problems)")
+    a = rng.normal(size=(n, o, o))
+    full = a @ np.swapaxes(a, 1, 2) * 0.05 + 0.01 * np.eye(o)
+    fit_f = _best(lambda: KMP(2000.0, 1e-2, 10.0).fit(s, mu, full), 1)
+    print(f"KMP fit, N={n}, O={o}, full covariances:        {fit_f * 1e3:8.1f} ms   (one 3N x 3N problem)")
+    q = np.array([0.37])
+    out = np.empty(o)
+    med, p99 = _latency_us(lambda: kmp.predict_mean_one(q, out))
+    print(f"KMP.predict_mean_one, N={n}, O={o}:          median {med:6.2f} us, p99 {p99:6.2f} us")
+    queries = rng.uniform(0, 1, (1000, 1))
+    mean_t = _best(lambda: kmp.predict_mean(queries), 5)
+    full_t = _best(lambda: kmp.predict(queries), 3)
+    print(
+        f"batch of 1000 points, N={n}, O={o}:          mean {mean_t * 1e3:6.2f} ms, "
+        f"mean+covariance {full_t * 1e3:7.1f} ms"
+    )
+    add = _best(lambda: KMP(2000.0, 1e-2, 10.0).fit(s, mu, cov), 1)
+    base = KMP(2000.0, 1e-2, 10.0).fit(s, mu, cov)
+    via = np.array([[s[500, 0] + 1e-5], [1.5]])
+
+    def update() -> None:
+        k = copy.deepcopy(base)
+        k.add_points(via, np.zeros((2, o)), np.repeat(np.eye(o)[None] * 1e-4, 2, axis=0))
+
+    upd = _best(update, 3)
+    print(f"add_points (1 replaced, 1 appended), N={n}:   {upd * 1e3:8.1f} ms   (full refit {add * 1e3:.1f} ms)")
+
+
+def bench_softdtw() -> None:
+    from tslearn.metrics import soft_dtw as tslearn_soft_dtw
+
+    from sonorepro.learning import soft_dtw
+
+    rng = np.random.default_rng(1)
+    x, y = rng.normal(size=(1000, 2)), rng.normal(size=(1000, 2))
+    ours_t, theirs_t = [], []
+    for _ in range(7):  # interleaved, so both see the same load on a shared machine
+        ours_t.append(_best(lambda: soft_dtw(x, y, 2.5), 1))
+        theirs_t.append(_best(lambda: tslearn_soft_dtw(x, y, 2.5), 1))
+    ours, theirs = min(ours_t[1:]), min(theirs_t[1:])  # the first round compiles / loads the numba caches
+    diff = abs(soft_dtw(x, y, 2.5) - tslearn_soft_dtw(x, y, 2.5))
+    print(
+        f"Soft-DTW, two 1000 x 2 sequences:            sonorepro {ours * 1e3:6.1f} ms, tslearn {theirs * 1e3:6.1f} ms "
+        f"(|difference| {diff:.1e})"
+    )
+
+
+def bench_pipeline(source: str) -> None:
+    from sonorepro.learning import load_demonstration, train_force_model
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = demo_paths(source, "compression", 10, Path(tmp), seed=0)
+        start = time.perf_counter()
+        demos = [load_demonstration(p) for p in paths]
+        loaded = time.perf_counter()
+        model = train_force_model(demos)
+        done = time.perf_counter()
+        rows = sum(d.t_s.size for d in demos)
+        duration = np.mean([d.duration_s for d in demos])
+        print(
+            f"pipeline, 10 {source} compression demos ({duration:.1f} s each, {rows} wrench rows): "
+            f"{done - start:5.2f} s (import {loaded - start:.2f} s, training {done - loaded:.2f} s; goal < 10 s)"
+        )
+        print(
+            f"  model: {model.input_kind}, {len(model.pauses)} pauses, CV RMSE {model.provenance['cv_rmse_n']:.2f} N,"
+            f" hyperparameters {model.provenance['hyperparameters']}"
+        )
+        med, p99 = _latency_us(lambda: model.predict_mean_one(3.0, 0.02, 0.5))
+        n_ref = model.provenance["hyperparameters"]["n_reference_points"]
+        print(f"ForceModel.predict_mean_one (N={n_ref}):        median {med:6.2f} us, p99 {p99:6.2f} us (goal < 20 us)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument(
+        "--source", choices=("sim", "synthetic"), default="sim" if simulator_available() else "synthetic"
+    )
+    args = parser.parse_args()
+    from threadpoolctl import threadpool_info
+
+    print(f"BLAS threads: {[i['num_threads'] for i in threadpool_info()]}")
+    bench_kmp()
+    bench_softdtw()
+    bench_pipeline(args.source)
+
+
+if __name__ == "__main__":
+    main()
