@@ -2,8 +2,10 @@
 
 Run: ``.venv/bin/python benchmarks/simulator.py`` (about a minute on one core). Prints
 
-- the 500 Hz servo loop on the simulated UR5e pressing phantom-c: simulated seconds per CPU second and per wall
-  second (issue 3's goal: at least 20x real time) and physics substeps per second;
+- the 500 Hz servo loop on the simulated UR5e pressing phantom-c while sliding (read_state, servo_pose, two 1 ms
+  physics substeps with the tissue contact per tick): simulated seconds per CPU second of this process, the
+  median of three runs, against issue 3's goal of at least 20x real time, and the same per wall-clock second
+  (lower whenever the machine is shared: the CPU figure is what one free core does);
 - one simulated demonstration (standard scenario, about 24 s of scan), with and without 25 fps images:
   how many times faster than real time it is recorded, MCAP writing included;
 - the B-mode renderer alone (SIM-TISSUE's ``BModeRenderer``, 256x256): frames per second.
@@ -11,6 +13,7 @@ Run: ``.venv/bin/python benchmarks/simulator.py`` (about a minute on one core). 
 
 from __future__ import annotations
 
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -77,12 +80,25 @@ def image_fps(frames: int = 100) -> float:
     return frames / (time.process_time() - c0)
 
 
+ROBOT_LOOP_GOAL = 20.0
+"""Issue 3: the 500 Hz robot-plus-tissue loop runs at least this many times faster than real time."""
+
+IMAGE_FPS_GOAL = 25.0
+"""Issue 3: simulated B-mode frames per second on one core."""
+
+
 def main() -> None:
     """Run every measurement and print one line each."""
-    wall, cpu, steps = robot_loop()
+    runs = [robot_loop(sim_seconds=5.0) for _ in range(3)]  # a shared machine makes single runs jumpy
+    cpus = [run[1] for run in runs]
+    cpu = statistics.median(cpus)
+    wall = statistics.median(run[0] for run in runs)
+    steps = statistics.median(run[2] for run in runs)
+    verdict = "met" if cpu >= ROBOT_LOOP_GOAL else "NOT met"
     print(
-        f"robot 500 Hz servo loop + tissue: {cpu:.1f}x real time per CPU second ({wall:.1f}x by the wall clock), "
-        f"{steps:,.0f} physics substeps per CPU second"
+        f"robot 500 Hz servo loop + tissue: {cpu:.1f}x real time per CPU second (median of 3 runs of 5 s "
+        f"simulated, range {min(cpus):.1f}-{max(cpus):.1f}x; goal >= {ROBOT_LOOP_GOAL:.0f}x: {verdict}), "
+        f"{wall:.1f}x per wall-clock second, {steps:,.0f} physics substeps per CPU second"
     )
     for images in (False, True):
         wall, cpu, duration = demo_speed(images=images)
@@ -91,7 +107,12 @@ def main() -> None:
             f"demonstration {label}: {duration:.1f} s recorded at {cpu:.1f}x real time per CPU second "
             f"({wall:.1f}x by the wall clock), MCAP writing included"
         )
-    print(f"B-mode renderer 256x256 with tissue cross-section: {image_fps():.1f} frames per CPU second")
+    fps = image_fps()
+    verdict = "met" if fps >= IMAGE_FPS_GOAL else "NOT met"
+    print(
+        f"B-mode renderer 256x256 with tissue cross-section: {fps:.1f} frames per CPU second "
+        f"(goal >= {IMAGE_FPS_GOAL:.0f} on one core: {verdict})"
+    )
 
 
 if __name__ == "__main__":

@@ -12,10 +12,12 @@ from sonorepro.recording import read_recording
 
 def test_records_the_simulator_into_a_closed_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "take.mcap"
-    code = main(["record", "--out", str(out), "--patient", "PX-0042", "--scenario", "standard", "--duration", "0.6"])
+    argv = ["record", "--hardware", "sim", "--patient", "phantom-c", "--code", "PX-0042", "--scenario", "standard"]
+    code = main([*argv, "--duration", "0.6", "--out", str(out)])
     assert code == 0
     rec = read_recording(out)
     assert rec.metadata["patient"] == "PX-0042"
+    assert rec.metadata["sim_patient"] == "phantom-c"
     assert rec.metadata["scenario"] == "standard"
     assert rec.metadata["source"] == "sim"
     assert rec.metadata["force_sign"] == "reaction"
@@ -31,9 +33,16 @@ def test_records_the_simulator_into_a_closed_recording(tmp_path: Path, capsys: p
 def test_existing_output_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "exists.mcap"
     out.write_bytes(b"keep me")
-    assert main(["record", "--out", str(out), "--patient", "P", "--duration", "0.1", "--quiet"]) == 2
+    assert main(["record", "--out", str(out), "--patient", "phantom-b", "--duration", "0.1", "--quiet"]) == 2
     assert "already exists" in capsys.readouterr().err
     assert out.read_bytes() == b"keep me"
+
+
+def test_unknown_simulated_patient_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "take.mcap"
+    assert main(["record", "--hardware", "sim", "--patient", "PX-1", "--duration", "0.1", "--out", str(out)]) == 2
+    assert "phantom-c" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_invalid_device_config_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,6 +1,6 @@
 """``sonorepro record``: capture live devices into one crash-safe recording.
 
-``sonorepro record --out take.mcap --patient PX-0007 --devices sim --duration 20`` records every stream of the
+``sonorepro record --hardware sim --patient phantom-c --duration 20 --out take.mcap`` records every stream of the
 device set (``sim``: the simulator in real time; otherwise a device configuration file, see docs/HARDWARE.md) into
 one MCAP file while it arrives, with a one-line live summary on stderr every second. It stops after
 ``--duration`` seconds, on Ctrl-C or SIGTERM (a clean, closed file), or when a device fails or goes silent (exit
@@ -37,7 +37,14 @@ def register(subparsers: Any) -> None:
     """Add the ``record`` subcommand."""
     parser = subparsers.add_parser("record", help="record live devices into one recording", description=__doc__)
     parser.add_argument("--out", required=True, type=Path, metavar="FILE", help="new recording file (.mcap)")
-    parser.add_argument("--patient", required=True, metavar="CODE", help="the patient's pseudonym code")
+    parser.add_argument(
+        "--patient",
+        required=True,
+        metavar="PATIENT",
+        help="with --hardware sim, the simulated patient preset (one of: " + ", ".join(SIM_PRESETS) + "); "
+        "with real hardware, the patient's pseudonym code",
+    )
+    parser.add_argument("--code", metavar="CODE", help="pseudonym code stored in the recording (default: --patient)")
     parser.add_argument("--kind", choices=KINDS, default="demonstration", help="default: demonstration")
     parser.add_argument("--scenario", help="what is scanned, e.g. compression (stored in the metadata)")
     parser.add_argument(
@@ -47,7 +54,6 @@ def register(subparsers: Any) -> None:
         metavar="sim|CONFIG",
         help="'sim' (the simulator, real time) or a device configuration file (.toml/.json); default sim",
     )
-    parser.add_argument("--sim-patient", choices=SIM_PRESETS, default="phantom-b", help="simulated patient preset")
     parser.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
     parser.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     parser.add_argument("--poll-hz", type=_positive, default=500.0, help="device polling rate (default 500)")
@@ -72,8 +78,15 @@ def run_record(args: argparse.Namespace) -> int:
     from sonorepro.recording.capture import CaptureError, CaptureSession
 
     simulated = args.devices == "sim"
+    if simulated and args.patient not in SIM_PRESETS:
+        print(
+            f"sonorepro record: --patient {args.patient!r} is not a simulated patient; with --hardware sim choose "
+            f"one of {', '.join(SIM_PRESETS)} (and --code for the pseudonym to store)",
+            file=sys.stderr,
+        )
+        return 2
     config: Any = (
-        {"kind": "sim", "sim": {"patient": args.sim_patient, "seed": args.seed, "realtime": True}}
+        {"kind": "sim", "sim": {"patient": args.patient, "seed": args.seed, "realtime": True}}
         if simulated
         else Path(args.devices)
     )
@@ -86,14 +99,14 @@ def run_record(args: argparse.Namespace) -> int:
         print(f"sonorepro record: cannot open the devices: {exc}", file=sys.stderr)
         return 1
 
-    metadata = {"kind": args.kind, "patient": args.patient, "source": "sim" if simulated else "hardware"}
+    metadata = {"kind": args.kind, "patient": args.code or args.patient, "source": "sim" if simulated else "hardware"}
     if args.scenario:
         metadata["scenario"] = args.scenario
     if devices.wrench_sensor is not None:
         # Both the HEX 12 and the simulated probe sensor measure the reaction on the probe in its own frame.
         metadata.update(wrench_frame="sensor", force_sign="reaction")
     if simulated:
-        metadata.update(sim_patient=args.sim_patient, sim_seed=str(args.seed))
+        metadata.update(sim_patient=args.patient, sim_seed=str(args.seed))
 
     stop = threading.Event()
 

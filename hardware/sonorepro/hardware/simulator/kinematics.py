@@ -32,25 +32,26 @@ def quaternion_matrix(q_wxyz: FloatArray) -> FloatArray:
     The closed form, because the simulator needs it every 1 ms substep and ``sonorepro.geometry.to_matrix`` (scipy)
     costs ten times more for a single rotation; ``tests/hardware/simulator/test_robot.py`` checks they agree.
     """
-    return np.array(_rotation_rows(q_wxyz))
+    return np.array(_rotation_entries(q_wxyz)).reshape((3, 3))
 
 
-def _rotation_rows(q_wxyz: ArrayLike) -> list[list[float]]:
+def _rotation_entries(q_wxyz: ArrayLike) -> list[float]:
+    """The rotation matrix of a unit quaternion ``wxyz`` as 9 floats, row by row."""
     w, x, y, z = np.asarray(q_wxyz, dtype=float).tolist()
     return [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ]
+        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
+    ]  # fmt: skip
 
 
 def pose_to_matrix(pose: Pose) -> FloatArray:
     """Homogeneous transform (4, 4) of ``pose`` (position m, orientation wxyz)."""
-    # Built from one nested list: the simulated robot solves IK twice per 2 ms tick, and np.eye plus slice
-    # assignments cost more than the solve's own set-up.
-    r0, r1, r2 = _rotation_rows(pose.orientation)
+    # One flat list reshaped: the simulated robot solves IK twice per 2 ms tick, and np.eye plus slice assignments
+    # (or a nested list) cost more than the solve's own set-up.
+    r = _rotation_entries(pose.orientation)
     px, py, pz = np.asarray(pose.position, dtype=float).tolist()
-    return np.array([[*r0, px], [*r1, py], [*r2, pz], [0.0, 0.0, 0.0, 1.0]])
+    return np.array([*r[0:3], px, *r[3:6], py, *r[6:9], pz, 0.0, 0.0, 0.0, 1.0]).reshape((4, 4))
 
 
 def matrix_to_pose(T: ArrayLike) -> Pose:
@@ -77,8 +78,7 @@ class Ur5eKinematics:
 
     def forward(self, q: ArrayLike) -> Pose:
         """The tcp pose in ``base`` for joint angles ``q`` shape (6,), radians."""
-        q = _check_q(q)
-        T = ur_analytic_ik.ur5e.forward_kinematics_with_tcp(*q, self._T_flange_tcp)
+        T = ur_analytic_ik.ur5e.forward_kinematics_with_tcp(*_check_q(q), self._T_flange_tcp)
         return matrix_to_pose(T)
 
     def inverse_all(self, pose: Pose) -> list[FloatArray]:
@@ -94,22 +94,45 @@ class Ur5eKinematics:
         UnreachablePoseError
             When no solution exists.
         """
-        q_near = _check_q(q_near)
+        # Joint angles go to the library as Python floats: nanobind converts numpy scalars about ten times slower,
+        # which made that conversion half the cost of a solve.
+        near = _check_q(q_near)
         solutions = ur_analytic_ik.ur5e.inverse_kinematics_closest_with_tcp(
-            pose_to_matrix(pose), self._T_flange_tcp, *q_near
+            pose_to_matrix(pose), self._T_flange_tcp, *near
         )
         if not solutions:
-            raise UnreachablePoseError(
-                f"the UR5e cannot reach tcp position {np.round(pose.position, 4).tolist()} m with orientation "
-                f"{np.round(pose.orientation, 4).tolist()} (wxyz); keep targets within about 0.85 m of the base"
-            )
+            raise _unreachable(pose)
         # The library already picks the closest branch; wrap each joint to the turn nearest q_near so that
         # successive solutions differ by small angles (joints 4-6 have +-2 pi range on a UR5e).
-        return q_near + (solutions[0] - q_near + np.pi) % (2.0 * np.pi) - np.pi
+        solution, turn = solutions[0].tolist(), 2.0 * math.pi
+        return np.array([n + (s - n + math.pi) % turn - math.pi for n, s in zip(near, solution, strict=True)])
+
+    def check_reachable(self, pose: Pose) -> None:
+        """Raise ``UnreachablePoseError`` when no joint configuration puts the tcp at ``pose``.
+
+        What ``inverse_closest`` decides, without choosing a branch: for checking targets every servo tick.
+        """
+        if not ur_analytic_ik.ur5e.inverse_kinematics_closest_with_tcp(
+            pose_to_matrix(pose), self._T_flange_tcp, *_REACH_PROBE_Q
+        ):
+            raise _unreachable(pose)
 
 
-def _check_q(q: ArrayLike) -> FloatArray:
-    q = np.asarray(q, dtype=float)
-    if q.shape != (6,) or not math.isfinite(float(q.sum())):
-        raise ValueError(f"expected 6 finite joint angles in radians, got shape {q.shape}")
-    return q
+# Any joint angles will do for a reachability check: the library returns a solution whenever one exists.
+_REACH_PROBE_Q = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _unreachable(pose: Pose) -> UnreachablePoseError:
+    return UnreachablePoseError(
+        f"the UR5e cannot reach tcp position {np.round(pose.position, 4).tolist()} m with orientation "
+        f"{np.round(pose.orientation, 4).tolist()} (wxyz); keep targets within about 0.85 m of the base"
+    )
+
+
+def _check_q(q: ArrayLike) -> list[float]:
+    """Six finite joint angles (rad) as Python floats, the form the library takes fastest."""
+    angles = np.asarray(q, dtype=float)
+    values: list[float] = angles.tolist()
+    if angles.shape != (6,) or not math.isfinite(sum(values)):
+        raise ValueError(f"expected 6 finite joint angles in radians, got shape {angles.shape}")
+    return values

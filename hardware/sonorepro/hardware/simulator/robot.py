@@ -183,6 +183,7 @@ class SimulatedRobot:
         )
         self._low = np.asarray(config.workspace_low_m, dtype=float)
         self._high = np.asarray(config.workspace_high_m, dtype=float)
+        self._box = (self._low.tolist(), self._high.tolist())  # the same box as floats, for servo_pose
         solutions = self.kinematics.inverse_all(home)
         if not solutions:
             raise UnreachablePoseError(f"the robot's home pose {home} is out of the UR5e's reach")
@@ -266,34 +267,31 @@ class SimulatedRobot:
         self._require_connected()
         self._world.sync()
         self._require_not_stopped()
-        position, orientation = _check_pose(target)
         # Float arithmetic on the 3-vectors: this runs every 2 ms tick.
-        requested = position.tolist()
-        x, y, z = (
-            lo if p < lo else hi if p > hi else p
-            for p, lo, hi in zip(requested, self._low.tolist(), self._high.tolist(), strict=True)
-        )
+        (rx, ry, rz), quaternion = _checked_floats(target)
+        (lx, ly, lz), (hx, hy, hz) = self._box
+        x, y, z = _clip(rx, lx, hx), _clip(ry, ly, hy), _clip(rz, lz, hz)
         px, py, pz = self._position.tolist()
         jx, jy, jz = x - px, y - py, z - pz
         distance = math.sqrt(jx * jx + jy * jy + jz * jz)
         if distance > self.config.max_servo_jump_m:
             scale = self.config.max_servo_jump_m / distance
             x, y, z = px + jx * scale, py + jy * scale, pz + jz * scale
-        clamped = np.array([x, y, z])
-        key = (x, y, z, *orientation.tolist())
+        clamped, orientation = np.array([x, y, z]), np.array(quaternion)
+        key = (x, y, z, *quaternion)
         if key != self._reachable_target:  # reachability does not depend on the joints: re-check new targets only
             try:
-                self.kinematics.inverse_closest(Pose(position=clamped, orientation=orientation), self._q)
+                self.kinematics.check_reachable(Pose(position=clamped, orientation=orientation))
             except UnreachablePoseError as exc:
                 self._protective_stop(f"servo target out of reach: {exc}")
                 raise SafetyStopError(f"protective stop: {self.protective_stop_reason}") from exc
             self._reachable_target = key
         self.servo_commands += 1
-        if [x, y, z] != requested:
+        if (x, y, z) != (rx, ry, rz):
             self.clamped_commands += 1
         self._move = None
         self._target_position = clamped
-        if key[3:] != tuple(self._target_orientation.tolist()):
+        if quaternion != self._target_orientation.tolist():
             # Kept as the same object when unchanged: the world then skips recomputing the probe's rotation.
             self._target_orientation = orientation
         self._mode = RobotMode.RUNNING
@@ -487,6 +485,12 @@ class SimulatedRobot:
 
 
 def _check_pose(pose: Pose) -> tuple[FloatArray, FloatArray]:
+    position, orientation = _checked_floats(pose)
+    return np.array(position), np.array(orientation)
+
+
+def _checked_floats(pose: Pose) -> tuple[list[float], list[float]]:
+    """Position (3 floats, m) and unit orientation (4 floats, wxyz) of ``pose``; ``ValueError`` when malformed."""
     # Python floats rather than numpy calls on 3- and 4-vectors: servo_pose calls this every 2 ms tick.
     px, py, pz = position = np.asarray(pose.position, dtype=float).tolist()
     w, x, y, z = orientation = np.asarray(pose.orientation, dtype=float).tolist()
@@ -495,4 +499,8 @@ def _check_pose(pose: Pose) -> tuple[FloatArray, FloatArray]:
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if abs(norm - 1.0) > 1e-3:
         raise ValueError(f"orientation must be a unit quaternion (wxyz), got norm {norm:.6f}")
-    return np.array(position), np.array([w / norm, x / norm, y / norm, z / norm])
+    return position, [w / norm, x / norm, y / norm, z / norm]
+
+
+def _clip(value: float, low: float, high: float) -> float:
+    return low if value < low else high if value > high else value

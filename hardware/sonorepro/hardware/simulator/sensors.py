@@ -80,11 +80,13 @@ class ForceTorqueNoise:
         self.bias = rng.standard_normal(6) * np.array([initial_bias_sd_n] * 3 + [initial_bias_sd_nm] * 3)
         self._block = np.empty((0, 12))
         self._next = 0
-        # Per-block products of the normals with the noise and drift scales, computed once per block of draws
-        # instead of once per sample (the same numbers: each is one elementwise product either way).
-        self._white = np.empty((0, 6))
-        self._walk = np.empty((0, 6))
-        self._walk_dt_s = 0.0
+        # Per block of draws, the whole bias walk and the resulting errors, computed with array operations once
+        # per block instead of small ones every sample (the same sums, added in the same order). Row k of the
+        # plan is draw ``_plan_start + k`` of the block.
+        self._bias_path = np.empty((0, 6))
+        self._errors = np.empty((0, 6))
+        self._plan_start = 0
+        self._plan_dt_s = 0.0
 
     def step(self, dt_s: float) -> FloatArray:
         """Advance the bias by ``dt_s`` seconds and return this sample's error, shape (6,): force N, torque N·m."""
@@ -93,16 +95,22 @@ class ForceTorqueNoise:
             # for a given seed and block size.
             self._block = self._rng.standard_normal((_NOISE_BLOCK, 12))
             self._next = 0
-            self._white = self._noise_sd * self._block[:, :6]
-            self._walk = self._drift * math.sqrt(dt_s) * self._block[:, 6:]
-            self._walk_dt_s = dt_s
-        i = self._next
+            self._plan(dt_s)
+        elif dt_s != self._plan_dt_s:  # a step of another length than planned: re-plan the rest of the block
+            self._plan(dt_s)
+        row = self._next - self._plan_start
         self._next += 1
-        if dt_s != self._walk_dt_s:  # a step of another length (rare): scale its drift on its own
-            self._walk[i:] = self._drift * math.sqrt(dt_s) * self._block[i:, 6:]
-            self._walk_dt_s = dt_s
-        self.bias = self.bias + self._walk[i]
-        return self.bias + self._white[i]
+        self.bias = self._bias_path[row]
+        return self._errors[row]
+
+    def _plan(self, dt_s: float) -> None:
+        """The bias walk and errors from the next draw to the end of the block, for steps of ``dt_s`` seconds."""
+        draws = self._block[self._next :]
+        steps = self._drift * math.sqrt(dt_s) * draws[:, 6:]
+        self._bias_path = np.cumsum(np.concatenate([self.bias[np.newaxis], steps]), axis=0)[1:]
+        self._errors = self._bias_path + self._noise_sd * draws[:, :6]
+        self._plan_start = self._next
+        self._plan_dt_s = dt_s
 
 
 class _BufferedDevice(Generic[SampleT]):

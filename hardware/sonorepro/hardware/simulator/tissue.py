@@ -42,6 +42,7 @@ _THROMBUS_RAMP_M = 0.002
 _FLATTEN_EXPONENT = 1.5
 #: Wavelengths (m) of the seeded stiffness variation along the scan line.
 _STIFFNESS_WAVELENGTHS_M = (0.023, 0.041, 0.067)
+_TWO_PI = 2.0 * math.pi
 
 
 class TissueInputError(ValueError):
@@ -135,10 +136,10 @@ def _unit_axis(probe_axis: ArrayLike) -> FloatArray:
 def _floats3(value: ArrayLike, label: str) -> tuple[float, float, float]:
     """``_vector3`` as three Python floats: the 1 kHz contact path does its arithmetic on floats."""
     if isinstance(value, np.ndarray) and value.shape == (3,) and value.dtype == np.float64:
-        x, y, z = value.tolist()  # the world's own arrays: skip the conversion, keep the finiteness check
+        x, y, z = value.tolist()  # already float64: skip the conversion, keep the finiteness check
         if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
             return x, y, z
-    x, y, z = _vector3(value, label).tolist()  # raises the error that says what is wrong
+    x, y, z = _vector3(value, label).tolist()  # converts, or raises the error that says what is wrong
     return x, y, z
 
 
@@ -159,6 +160,7 @@ class TissueModel:
         rng = np.random.default_rng([self.seed, 0x7155])
         self._stiffness_phases = tuple(float(p) for p in rng.uniform(0.0, 2.0 * math.pi, len(_STIFFNESS_WAVELENGTHS_M)))
         self._pulse_phase = float(rng.uniform(0.0, 2.0 * math.pi))
+        self._stiffness_waves = tuple(zip(_STIFFNESS_WAVELENGTHS_M, self._stiffness_phases, strict=True))
         self._scan_x0 = float(patient.scan_start[0])
         self._scan_y0 = float(patient.scan_start[1])
 
@@ -180,10 +182,7 @@ class TissueModel:
     def stiffness_at(self, scan_distance_m: float) -> float:
         """Hunt-Crossley ``k`` (N/m^n) at a distance along the scan line, including the seeded variation."""
         mech = self.patient.mechanics
-        wave = sum(
-            math.sin(2.0 * math.pi * scan_distance_m / lam + phase)
-            for lam, phase in zip(_STIFFNESS_WAVELENGTHS_M, self._stiffness_phases, strict=True)
-        )
+        wave = sum([math.sin(_TWO_PI * scan_distance_m / lam + phase) for lam, phase in self._stiffness_waves])
         return mech.stiffness * (1.0 + mech.stiffness_variation * wave / len(_STIFFNESS_WAVELENGTHS_M))
 
     def static_force(self, indentation_m: float, scan_distance_m: float = 0.0) -> float:
@@ -238,19 +237,24 @@ class TissueModel:
         -------
         Contact
         """
-        # Called every 1 ms substep: plain float arithmetic, numpy only for the returned force.
-        tip_x, _, tip_z = _floats3(tip_position, "tip_position")
-        vt_x, vt_y, v_z = _floats3(tip_velocity, "tip_velocity")
+        tip = _floats3(tip_position, "tip_position")
+        velocity = _floats3(tip_velocity, "tip_velocity")
         ax, ay, az = _floats3(probe_axis, "probe_axis")
         norm = math.sqrt(ax * ax + ay * ay + az * az)
         if norm < 1e-9:
             raise TissueInputError("probe_axis must be a non-zero direction (the tcp z axis in base)")
-        ax, ay, az = ax / norm, ay / norm, az / norm
-        mech = self.patient.mechanics
-        d = self.patient.surface_z - tip_z
+        return self._contact(tip, velocity, (ax / norm, ay / norm, az / norm))
+
+    def _contact(
+        self, tip: tuple[float, float, float], velocity: tuple[float, float, float], axis: tuple[float, float, float]
+    ) -> Contact:
+        """``contact`` on checked floats, ``axis`` a unit vector: the world's 1 kHz path, so no numpy but the force."""
+        d = self.patient.surface_z - tip[2]
         if d <= 0.0:
             return Contact(np.zeros(3), 0.0, 0.0, False)
-        elastic = self.stiffness_at(tip_x - self._scan_x0) * d**mech.exponent
+        mech = self.patient.mechanics
+        vt_x, vt_y, v_z = velocity
+        elastic = self.stiffness_at(tip[0] - self._scan_x0) * d**mech.exponent
         # Hunt-Crossley: the damping term scales with the elastic one, so the force is continuous at first touch;
         # clipped at zero because a fast retraction cannot make the tissue pull the probe in.
         normal = max(0.0, elastic * (1.0 + mech.damping * -v_z))
@@ -258,7 +262,7 @@ class TissueModel:
             -mech.friction_coefficient * normal / math.sqrt(vt_x**2 + vt_y**2 + mech.friction_velocity_m_s**2)
         )
         fx, fy = friction_scale * vt_x, friction_scale * vt_y
-        contact_force = -(fx * ax + fy * ay + normal * az)
+        contact_force = -(fx * axis[0] + fy * axis[1] + normal * axis[2])
         return Contact(np.array([fx, fy, normal]), contact_force, d, True)
 
     # -- vessels ---------------------------------------------------------------------------------------------------

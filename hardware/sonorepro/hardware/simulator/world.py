@@ -43,6 +43,8 @@ FloatArray = NDArray[np.float64]
 SUBSTEP_NS = 1_000_000
 """Physics substep (ns): 1 ms, the rate of the fastest sensor (the 1 kHz F/T)."""
 
+_SUBSTEP_S = SUBSTEP_NS / NS_PER_S
+
 SIM_START_NS = 1_000_000_000
 """Simulated clock at creation (ns). Not zero, so no consumer can get away with assuming streams start at 0."""
 
@@ -147,7 +149,7 @@ class SimWorld:
         self._probe_position = home.position.copy()
         self._probe_orientation = home.orientation.copy()
         self._probe_velocity = np.zeros(3)
-        self._probe_R = quaternion_matrix(self._probe_orientation)
+        self._rotate_probe(self._probe_orientation)
         self.last_contact = Contact(np.zeros(3), 0.0, 0.0, False)
         self._pending_disconnects = sorted(self.faults.disconnects, key=lambda d: d.at_s)
         self._pending_stops = sorted(self.faults.protective_stops_at_s)
@@ -249,30 +251,37 @@ class SimWorld:
     # --- physics --------------------------------------------------------------------------------------------
     def _step(self) -> None:
         t_ns = self._t_ns + SUBSTEP_NS
-        dt_s = SUBSTEP_NS / NS_PER_S
+        dt_s = _SUBSTEP_S
         t_s = (t_ns - self._start_ns) / NS_PER_S
         self._t_ns = t_ns
-        self._apply_faults(t_s, t_ns)
+        if self._pending_stops or self._pending_disconnects:
+            self._apply_faults(t_s, t_ns)
         robot = self.robot
         robot._step(t_ns, dt_s)
         if self._hand is None:
             position, orientation, velocity = robot._position, robot._orientation, robot._velocity
         else:
             position, orientation, velocity = self._hand.position, self._hand.orientation, self._hand_velocity
-        R = quaternion_matrix(orientation) if orientation is not self._probe_orientation else self._probe_R
-        self._probe_position, self._probe_orientation, self._probe_velocity, self._probe_R = (
-            position,
-            orientation,
-            velocity,
-            R,
-        )
-        axis = R[:, 2]
-        contact = self.tissue.contact(position, velocity, axis, t_s)
+        if orientation is not self._probe_orientation:
+            self._rotate_probe(orientation)
+        self._probe_position, self._probe_orientation, self._probe_velocity = position, orientation, velocity
+        R = self._probe_R
+        # Positions and velocities here come from checked targets and hand poses, and the axis is a column of a
+        # rotation matrix: the tissue's float fast path skips re-checking them every substep.
+        tip_x, tip_y, tip_z = position.tolist()
+        v_x, v_y, v_z = velocity.tolist()
+        contact = self.tissue._contact((tip_x, tip_y, tip_z), (v_x, v_y, v_z), self._probe_axis)
         self.last_contact = contact
         robot._sense(t_ns, dt_s, contact.force_on_probe if self._hand is None else np.zeros(3))
         self.wrench_sensor._sample(t_ns, dt_s, contact.force_on_probe, R)
         self.tracker._sample(t_ns, position, orientation)
-        self.ultrasound._sample(t_ns, t_s, position, axis, contact)
+        self.ultrasound._sample(t_ns, t_s, position, R[:, 2], contact)
+
+    def _rotate_probe(self, orientation: FloatArray) -> None:
+        """Cache the probe's rotation matrix and axis (3 floats) for ``orientation``, a unit quaternion wxyz."""
+        self._probe_R = quaternion_matrix(orientation)
+        a_x, a_y, a_z = self._probe_R[:, 2].tolist()
+        self._probe_axis = (a_x, a_y, a_z)
 
     def _apply_faults(self, t_s: float, t_ns: int) -> None:
         while self._pending_stops and self._pending_stops[0] <= t_s:
