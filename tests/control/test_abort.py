@@ -1,0 +1,154 @@
+"""An operator abort at any moment of a scan (issues 4 and 5): on the move to the start, on the descent to contact,
+mid-scan, standing in a compression, and during the retract after a completed scan. The abort is pressed from
+another thread at an exact instant of simulated time (inside the world's own stepping, so it lands whatever the
+loop is doing, a blocking move included); the robot's stop command (servoStop) must follow within 100 ms of
+simulated time, and every case must end off the patient with the abort recorded and a clear final state."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sonorepro.control import ControlConfig, SafetyConfig, SafetyKind, ScanReference, StepProfile, run_scan
+
+NS = 1_000_000_000
+ABORT_TO_STOP_LIMIT_NS = 100_000_000  # issue 4/5: an abort reaches the controller within 100 ms
+MID_TICK_NS = 1_000_000  # marks fall on tick starts: press half a 2 ms tick later, the loop's worst case
+HOME_ABOVE_M = 0.06  # a 50 mm move to the hover pose (about 1.1 s at 50 mm/s), long enough to abort inside
+PROFILE = StepProfile(5.0, 12.0, 2.0, 0.02, ())  # a plain slide
+
+
+class AbortPress:
+    """Presses ``abort`` (from another thread) at world time ``at_ns`` once armed: hooks the world's stepping, so
+    the press lands at that simulated instant however the loop is spending its time."""
+
+    def __init__(self, world: Any, abort: threading.Event) -> None:
+        self.world, self.abort = world, abort
+        self.at_ns: int | None = None
+        self.pressed_ns: int | None = None
+        self._advance_to = world.advance_to
+        world.advance_to = self._step_to  # every caller (loop clock, robot moves) steps the world through here
+
+    def arm(self, at_ns: int) -> None:
+        if self.at_ns is None:
+            self.at_ns = at_ns
+
+    def _step_to(self, t_ns: int) -> None:
+        if self.at_ns is not None and self.pressed_ns is None and t_ns >= self.at_ns:
+            self._advance_to(self.at_ns)
+            presser = threading.Thread(target=self.abort.set)  # the UI thread presses abort
+            presser.start()
+            presser.join()
+            self.pressed_ns = self.world.now_ns()
+        self._advance_to(t_ns)
+
+
+@dataclass(frozen=True)
+class Moment:
+    """Abort ``delay_s`` after the recorder sees the phase mark ``phase`` (with ``stage``, when given)."""
+
+    name: str
+    phase: str
+    stage: str | None
+    delay_s: float
+
+
+def _recorder_arming(kit, press: AbortPress, moment: Moment, delay_after_scan_s: float | None):
+    class Arming(kit.MemoryRecorder):
+        def write_event(self, t_ns: int, kind: str, data: Any) -> None:
+            super().write_event(t_ns, kind, data)
+            if kind == "phase" and data["phase"] == moment.phase and data.get("stage") == moment.stage:
+                press.arm(t_ns + round((delay_after_scan_s or moment.delay_s) * NS) + MID_TICK_NS)
+
+    return Arming()
+
+
+MOMENTS = [
+    Moment("move to start", "approach", "move_to_start", 0.5),
+    Moment("descent to contact", "approach", "descent", 0.3),
+    Moment("scan", "scan", None, 0.5),
+    Moment("compression pause", "scan", None, 0.0),  # the delay is the middle of the pause (see below)
+    Moment("retract", "retract", None, 0.15),
+]
+
+
+@pytest.mark.parametrize("moment", MOMENTS, ids=[m.name for m in MOMENTS])
+def test_abort_at_any_moment_stops_within_100_ms_and_ends_retracted(kit, world_with, plan_for, moment) -> None:
+    world = world_with(home_above_m=HOME_ABOVE_M)
+    plan = plan_for(world, 0.02)
+    config = ControlConfig(safety=SafetyConfig(retract_distance_m=0.03))
+    compression = kit.Pause(0.8, 1.6, 0.01, 12.0)
+    profile = StepProfile(5.0, 12.0, 2.0, 0.02, (compression,), ramp_s=0.2)
+    pause_mid_s = None
+    if moment.name == "compression pause":
+        arrive, leave = ScanReference(plan, profile).pause_spans[0]
+        pause_mid_s = 0.5 * (arrive + leave)
+    abort = threading.Event()
+    press = AbortPress(world, abort)
+    recorder = _recorder_arming(kit, press, moment, pause_mid_s)
+    robot = kit.FaultyRobot(world, kit.Faults())
+
+    result = run_scan(robot, profile, plan, config, writer=recorder, abort=abort)
+
+    assert press.pressed_ns is not None, f"the scan ended before the abort during {moment.name}"
+    pressed = press.pressed_ns
+    abort_index = next(i for i, (_, k, d) in enumerate(recorder.events) if k == "safety")
+    phase_at_press = [d for _, k, d in recorder.events[:abort_index] if k == "phase"][-1]
+    assert (phase_at_press["phase"], phase_at_press.get("stage")) == (moment.phase, moment.stage)
+    if pause_mid_s is not None:
+        # Standing in the compression: the target is the peak and the reference stands still there.
+        row = max((r for r in recorder.control if r["t_ns"] <= pressed), key=lambda r: r["t_ns"])
+        assert row["target_force"] == pytest.approx(12.0)
+    # The stop command follows the press within the limit (simulated time).
+    stops_after = [t for t in robot.stop_calls if t >= pressed]
+    assert stops_after, "no stop command after the abort"
+    assert stops_after[0] - pressed <= ABORT_TO_STOP_LIMIT_NS
+    # ... and nothing was sent between the press and the stop beyond the tick that was already running.
+    assert len([t for t, _ in robot.servo_targets if pressed < t < stops_after[0]]) <= 1
+    # The abort is a recorded safety event.
+    aborts = [e for e in result.safety_events if e.kind is SafetyKind.OPERATOR_ABORT]
+    assert len(aborts) == 1
+    assert aborts[0].stops
+    assert pressed <= aborts[0].t_ns <= stops_after[0]
+    recorded = [d for _, k, d in recorder.events if k == "safety" and d["kind"] == "operator_abort"]
+    assert len(recorded) == 1
+    assert recorded[0]["message"]
+    # A clear final state: off the patient, and once the stop's deceleration is over, at rest there.
+    assert result.final_state == "retracted"
+    assert not world.last_contact.in_contact
+    world.advance(0.2)
+    assert float(np.linalg.norm(world.robot.tcp_velocity)) < 1e-4
+    assert not world.last_contact.in_contact
+    surface_z = float(np.asarray(world.patient.scan_start)[2])
+    assert world.robot.tcp_pose.position[2] > surface_z
+    if moment.phase == "retract":
+        # The retract of a completed scan, stopped part way: the scan itself stays completed; the arm stays
+        # where the operator stopped it (nothing is sent after the stop).
+        assert result.status == "completed"
+        assert not [t for t, _ in robot.servo_targets if t > stops_after[0]]
+        assert 0.0 < aborts[0].values["retracted_mm"] < 30.0
+    else:
+        assert result.status == "aborted"
+        # After the stop only the retract: straight up, the full distance, from where the arm stopped.
+        after = np.array([p.position for t, p in robot.servo_targets if t >= stops_after[0]])
+        assert np.ptp(after[:, :2], axis=0) == pytest.approx([0.0, 0.0], abs=1e-9)
+        assert np.all(np.diff(after[:, 2]) >= -1e-12)
+        assert after[-1, 2] - after[0, 2] == pytest.approx(0.03, abs=1e-6)
+
+
+def test_an_abort_before_the_start_moves_nothing(kit, world, plan_for) -> None:
+    abort = threading.Event()
+    abort.set()
+    robot = kit.FaultyRobot(world, kit.Faults())
+    recorder = kit.MemoryRecorder()
+    start = world.robot.tcp_pose.position
+    result = run_scan(robot, PROFILE, plan_for(world, 0.02), ControlConfig(), writer=recorder, abort=abort)
+    assert result.status == "aborted"
+    assert [e.kind for e in result.safety_events] == [SafetyKind.OPERATOR_ABORT]
+    # The retract lifts the probe straight up from where it was; nothing moved it toward the patient first.
+    assert all(p.position[2] >= start[2] - 1e-12 for _, p in robot.servo_targets)
+    assert result.final_state == "retracted"

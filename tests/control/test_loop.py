@@ -1,0 +1,171 @@
+"""Whole scans on the simulator: force tracking, path tracking, the recording, telemetry that never blocks, and
+the variance-aware option."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sonorepro import geometry
+from sonorepro.control import ConstantProfile, ControlConfig, SafetyConfig, StepProfile, Telemetry, run_scan
+from sonorepro.recording import RecordingWriter, read_recording
+
+QUICK_RETRACT = SafetyConfig(retract_distance_m=0.01)
+
+# Measured on phantom C with the UR F/T's noise (sd 0.25 N) and the paper's gains, seeds 3..5: RMSE 0.27..0.30 N
+# over the settled part of a 6 N scan, mean error under 0.05 N. The tolerances leave headroom for other seeds.
+RMSE_TOLERANCE_N = 0.4
+BIAS_TOLERANCE_N = 0.15
+
+
+def _settled(recorder, settle_s: float = 0.5) -> np.ndarray:
+    """Rows of the scan phase from ``settle_s`` after contact on."""
+    t = np.array([row["t_ns"] for row in recorder.control]) * 1e-9
+    scan_start = next(t_ns for t_ns, kind, data in recorder.events if kind == "phase" and data["phase"] == "scan")
+    return t >= scan_start * 1e-9 + settle_s
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_constant_6n_scan_tracks_force_and_path(kit, world_with, plan_for, seed: int) -> None:
+    world = world_with(seed=seed)
+    plan = plan_for(world, 0.04)
+    recorder = kit.MemoryRecorder()
+    result = run_scan(
+        world.robot, ConstantProfile(6.0, 4.0, 0.04), plan, ControlConfig(safety=QUICK_RETRACT), writer=recorder
+    )
+    assert result.status == "completed"
+    assert result.final_state == "retracted"
+    assert result.safety_events == []
+    assert result.scan_duration_s == pytest.approx(4.0, abs=0.01)  # 40 mm at 10 mm/s
+    settled = _settled(recorder)
+    error = recorder.column("contact_force")[settled] - 6.0
+    assert np.sqrt(np.mean(error**2)) < RMSE_TOLERANCE_N
+    assert abs(np.mean(error)) < BIAS_TOLERANCE_N
+    # Position on x/y: the probe stays on the scan line (y) and covers the path (x) within the friction lag
+    # (friction ~0.5 N over K = 270 N/m is about 2 mm).
+    tcp = np.array([p for _, p, _ in recorder.robot])[settled]
+    start = np.asarray(world.patient.scan_start)
+    assert np.max(np.abs(tcp[:, 1] - start[1])) < 5e-4
+    assert tcp[-1, 0] - start[0] == pytest.approx(0.04, abs=0.004)
+    # Orientation held normal to the surface the whole time.
+    ori = np.array([q for _, _, q in recorder.robot])
+    tilt = np.degrees(np.arccos(np.clip(-geometry.to_matrix(ori)[:, 2, 2], -1.0, 1.0)))
+    assert tilt.max() < 0.5
+
+
+def test_step_profile_pauses_and_compresses(kit, world, plan_for) -> None:
+    profile = StepProfile(5.0, 20.0, 4.0, 0.04, (kit.Pause(1.5, 3.0, 0.015, 20.0),))
+    recorder = kit.MemoryRecorder()
+    result = run_scan(world.robot, profile, plan_for(world, 0.04), ControlConfig(safety=QUICK_RETRACT), writer=recorder)
+    assert result.status == "completed"
+    assert result.scan_duration_s == pytest.approx(4.0 + 1.5, abs=0.01)  # the pause adds its 1.5 s
+    force = recorder.column("contact_force")
+    t = (np.array([row["t_ns"] for row in recorder.control]) - recorder.control[0]["t_ns"]) * 1e-9
+    tcp_x = np.array([p[0] for _, p, _ in recorder.robot])
+    scan_t0 = next(t_ns for t_ns, k, d in recorder.events if k == "phase" and d["phase"] == "scan") * 1e-9
+    t_scan = t + recorder.control[0]["t_ns"] * 1e-9 - scan_t0
+    hold = (t_scan > 2.1) & (t_scan < 2.45)  # at the peak: pause 1.5 .. 3.0 s, ramps of 0.5 s at both ends
+    assert np.mean(force[hold]) == pytest.approx(20.0, abs=0.6)
+    assert np.ptp(tcp_x[hold]) < 5e-4  # standing still while compressing
+    assert result.max_contact_force_n < 23.0
+
+
+def test_scan_writes_a_readable_recording_with_images(world, plan_for, tmp_path) -> None:
+    path = tmp_path / "scan.mcap"
+    world.ultrasound.connect()
+    with RecordingWriter(path, {"kind": "scan", "patient": "P-TEST", "source": "sim"}) as writer:
+        result = run_scan(
+            world.robot,
+            ConstantProfile(6.0, 1.5, 0.015),
+            plan_for(world, 0.015),
+            ControlConfig(safety=QUICK_RETRACT),
+            writer=writer,
+            ultrasound=world.ultrasound,
+        )
+    assert result.status == "completed"
+    recording = read_recording(path)
+    assert recording.robot.t_ns.size == result.ticks
+    assert recording.control.t_ns.size == result.ticks
+    assert np.all(np.diff(recording.control.t_ns) == 2_000_000)  # one row per 2 ms tick
+    assert recording.images.t_ns.size >= 0.9 * 25 * result.scan_duration_s  # 25 fps while touching
+    phases = [(e.data["phase"], e.data.get("stage")) for e in recording.events if e.kind == "phase"]
+    assert phases == [
+        ("approach", "move_to_start"),
+        ("approach", "descent"),
+        ("scan", None),
+        ("retract", None),
+        ("done", None),
+    ]
+    assert np.max(recording.control.target_force) == pytest.approx(6.0)
+
+
+def test_a_failing_recorder_stops_the_scan_and_retracts(kit, world, plan_for) -> None:
+    class FullDisk(kit.MemoryRecorder):
+        def write_control(self, t_ns: int, **values: Any) -> None:
+            if len(self.control) == 700:
+                raise OSError(28, "No space left on device")
+            super().write_control(t_ns, **values)
+
+    recorder = FullDisk()
+    result = run_scan(
+        world.robot,
+        ConstantProfile(6.0, 2.0, 0.02),
+        plan_for(world, 0.02),
+        ControlConfig(safety=QUICK_RETRACT),
+        writer=recorder,
+    )
+    assert result.status == "failed"
+    assert [e.kind.value for e in result.safety_events] == ["internal_fault"]
+    assert "No space left" in result.safety_events[0].message
+    assert result.final_state == "retracted"
+    assert not world.last_contact.in_contact
+
+
+def test_slow_telemetry_consumer_never_blocks_the_loop(world, plan_for) -> None:
+    received: list[Telemetry] = []
+    gate = threading.Event()
+
+    def slow(sample: Telemetry) -> None:
+        gate.wait(timeout=5.0)  # a UI that hangs until the scan is over
+        received.append(sample)
+
+    config = ControlConfig(telemetry_queue=4, safety=QUICK_RETRACT)
+    result = run_scan(world.robot, ConstantProfile(6.0, 1.0, 0.01), plan_for(world, 0.01), config, telemetry=slow)
+    gate.set()
+    assert result.status == "completed"
+    assert result.telemetry_dropped > 0  # samples were dropped, not queued without bound, and the scan finished
+    deadline = time.monotonic() + 5.0
+    while len(received) < 4 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert received
+    assert all(isinstance(s, Telemetry) for s in received)
+
+
+class _SpreadProfile(ConstantProfile):
+    """A 6 N profile whose demonstrations disagree (std 2 N) in its second half."""
+
+    def predict(self, time_s: Any, arclength_m: Any, dwell_s: Any):
+        t = np.atleast_1d(np.asarray(time_s, dtype=float))
+        return np.full(t.shape, self.force_n), np.where(t > 0.5 * self.duration_s, 4.0, 0.0)
+
+
+def test_variance_softening_slows_force_tracking_where_demonstrations_disagree(kit, world_with, plan_for) -> None:
+    def run(softening: float):
+        world = world_with(seed=5)
+        recorder = kit.MemoryRecorder()
+        config = ControlConfig(variance_softening=softening, safety=QUICK_RETRACT)
+        run_scan(world.robot, _SpreadProfile(6.0, 3.0, 0.03), plan_for(world, 0.03), config, writer=recorder)
+        return recorder
+
+    plain, soft = run(0.0), run(1.0)
+    assert np.all(soft.column("target_std")[-200:] == pytest.approx(2.0))
+    assert np.all(plain.column("target_std") == 0.0)  # the variance is not even queried when the option is off
+    # A softer probe axis (damping x (1 + 1 * 2 N) = 3x) moves the command less for the same force noise: the
+    # tick-to-tick steps of the commanded depth shrink (the measured force's swings are the sensor's own noise).
+    swing_plain = np.std(np.diff(plain.column("commanded_position")[-600:, 2]))
+    swing_soft = np.std(np.diff(soft.column("commanded_position")[-600:, 2]))
+    assert swing_soft < 0.8 * swing_plain  # measured 0.60 at seed 5
