@@ -214,7 +214,10 @@ class _AbortOnPhase:
 
 
 def abort_latency() -> None:
-    """Abort real-time simulated scans at five moments; print the press-to-stop time for each."""
+    """Abort real-time simulated scans at four moments; print the press-to-stop time for each.
+
+    A press during the retract does not stop it (the retract is the safe response), so it has no latency to time.
+    """
     patient = patient_preset("phantom-c")
     start = np.asarray(patient.scan_start, dtype=float)
     plan = ScanPlan.straight(start, start + np.array([0.02, 0.0, 0.0]))
@@ -225,7 +228,6 @@ def abort_latency() -> None:
         ("descent to contact (+0.3 s)", "approach", "descent", 0.3),
         ("scan (+0.5 s)", "scan", None, 0.5),
         (f"compression pause (+{0.5 * (arrive + leave):.2f} s)", "scan", None, 0.5 * (arrive + leave)),
-        ("retract (+0.15 s)", "retract", None, 0.15),
     ]
     config = ControlConfig(safety=SafetyConfig(max_consecutive_missed=10_000))
     print("abort latency, real time (abort.set() in a timer thread -> robot stop()):")

@@ -37,9 +37,11 @@ class Faults:
     freeze_at_s: float | None = None  # the wrench repeats its last value from then on (t_ns still advances)
     stale_at_s: float | None = None  # the whole state stops updating from then on
     late_ticks_at_s: float | None = None  # every tick from then on overruns by a period
-    push_at_s: float | None = None  # the patient pushes the probe back with push_n from then on
+    push_at_s: float | None = None  # the patient pushes the probe back with push_n from then on, while touching
     push_n: float = 0.0
     push_rate_n_s: float = math.inf  # how fast the push builds up
+    state_lag_s: float = 0.0  # states stamped this long before the loop clock's now (a UR stamps them with the
+    # controller's clock, a few ms behind the PC's), so robot stamps and tick starts interleave out of order
 
 
 class FaultyRobot:
@@ -68,6 +70,8 @@ class FaultyRobot:
 
     def read_state(self) -> RobotState:
         state = self.inner.read_state()
+        if self.faults.state_lag_s:
+            state = replace(state, t_ns=state.t_ns - round(self.faults.state_lag_s * NS))
         if self._due(self.faults.stale_at_s):
             self._held = self._held or state
             return self._held
@@ -75,7 +79,7 @@ class FaultyRobot:
             self._held = self._held or state
             return replace(state, tcp_wrench=self._held.tcp_wrench)
         self._held = state
-        if self._due(self.faults.push_at_s):
+        if self._due(self.faults.push_at_s) and self.world.last_contact.in_contact:
             probe_axis = _probe_axis(state.tcp_pose.orientation)
             assert self.faults.push_at_s is not None
             push = min(self.faults.push_n, self.faults.push_rate_n_s * (self.world.elapsed_s - self.faults.push_at_s))

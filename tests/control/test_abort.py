@@ -1,8 +1,10 @@
 """An operator abort at any moment of a scan (issues 4 and 5): on the move to the start, on the descent to contact,
-mid-scan, standing in a compression, and during the retract after a completed scan. The abort is pressed from
-another thread at an exact instant of simulated time (inside the world's own stepping, so it lands whatever the
-loop is doing, a blocking move included); the robot's stop command (servoStop) must follow within 100 ms of
-simulated time, and every case must end off the patient with the abort recorded and a clear final state."""
+mid-scan and standing in a compression. The abort is pressed from another thread at an exact instant of simulated
+time (inside the world's own stepping, so it lands whatever the loop is doing, a blocking move included); the
+robot's stop command (servoStop) must follow within 100 ms of simulated time, and every case must end off the
+patient with the abort recorded and a clear final state. An abort pressed during the retract (of a completed or a
+failed scan) asks for what is already happening: it is recorded and the retract goes on to its full distance,
+clear of the tissue, with every event time stamp strictly increasing (the recording refuses anything else)."""
 
 from __future__ import annotations
 
@@ -14,6 +16,9 @@ import numpy as np
 import pytest
 
 from sonorepro.control import ControlConfig, SafetyConfig, SafetyKind, ScanReference, StepProfile, run_scan
+from sonorepro.hardware.interfaces import RobotMode
+from sonorepro.hardware.simulator.faults import FaultPlan
+from sonorepro.recording import RecordingWriter, read_recording
 
 NS = 1_000_000_000
 ABORT_TO_STOP_LIMIT_NS = 100_000_000  # issue 4/5: an abort reaches the controller within 100 ms
@@ -72,7 +77,6 @@ MOMENTS = [
     Moment("descent to contact", "approach", "descent", 0.3),
     Moment("scan", "scan", None, 0.5),
     Moment("compression pause", "scan", None, 0.0),  # the delay is the middle of the pause (see below)
-    Moment("retract", "retract", None, 0.15),
 ]
 
 
@@ -125,19 +129,73 @@ def test_abort_at_any_moment_stops_within_100_ms_and_ends_retracted(kit, world_w
     assert not world.last_contact.in_contact
     surface_z = float(np.asarray(world.patient.scan_start)[2])
     assert world.robot.tcp_pose.position[2] > surface_z
-    if moment.phase == "retract":
-        # The retract of a completed scan, stopped part way: the scan itself stays completed; the arm stays
-        # where the operator stopped it (nothing is sent after the stop).
-        assert result.status == "completed"
-        assert not [t for t, _ in robot.servo_targets if t > stops_after[0]]
-        assert 0.0 < aborts[0].values["retracted_mm"] < 30.0
-    else:
-        assert result.status == "aborted"
-        # After the stop only the retract: straight up, the full distance, from where the arm stopped.
-        after = np.array([p.position for t, p in robot.servo_targets if t >= stops_after[0]])
-        assert np.ptp(after[:, :2], axis=0) == pytest.approx([0.0, 0.0], abs=1e-9)
-        assert np.all(np.diff(after[:, 2]) >= -1e-12)
-        assert after[-1, 2] - after[0, 2] == pytest.approx(0.03, abs=1e-6)
+    assert result.status == "aborted"
+    # After the stop only the retract: straight up, the full distance, from where the arm stopped.
+    after = np.array([p.position for t, p in robot.servo_targets if t >= stops_after[0]])
+    assert np.ptp(after[:, :2], axis=0) == pytest.approx([0.0, 0.0], abs=1e-9)
+    assert np.all(np.diff(after[:, 2]) >= -1e-12)
+    assert after[-1, 2] - after[0, 2] == pytest.approx(0.03, abs=1e-6)
+
+
+# 10 mm into a 30 mm retract (5 mm of it under acceleration at 0.5 m/s2, then 50 mm/s): where the browser test's
+# STOP left the probe, 0.4-2.7 mm up, within the ~3 mm the tissue is indented at 5 N.
+RETRACT_ABORT_DELAYS_S = (0.0, 0.02, 0.15)
+
+
+@pytest.mark.parametrize("ending", ["completed", "failed"])
+@pytest.mark.parametrize("delay_s", RETRACT_ABORT_DELAYS_S)
+def test_an_abort_during_the_retract_lets_it_finish_clear_of_the_tissue(
+    kit, world, plan_for, tmp_path, ending: str, delay_s: float
+) -> None:
+    plan = plan_for(world, 0.02)
+    config = ControlConfig(safety=SafetyConfig(retract_distance_m=0.03))
+    # A failed scan: the model turns NaN mid-slide, a model fault that stops the scan and starts the retract.
+    profile = PROFILE if ending == "completed" else kit.ScriptedProfile(5.0, 0.8, float("nan"), 2.0, 0.02)
+    abort = threading.Event()
+    press = AbortPress(world, abort)
+    # Robot states stamped 4 ms behind the loop clock, as a UR's are: the retract's phase marks (robot stamps)
+    # and its events (tick starts) then arrive out of time order, which the recording refuses.
+    robot = kit.FaultyRobot(world, kit.Faults(state_lag_s=0.004))
+    path = tmp_path / "scan.mcap"
+
+    class Arming(RecordingWriter):
+        def write_event(self, t_ns: int, kind: str, data: Any) -> None:
+            super().write_event(t_ns, kind, data)
+            if kind == "phase" and data["phase"] == "retract":
+                press.arm(t_ns + round(delay_s * NS) + MID_TICK_NS)
+
+    with Arming(path, {"kind": "scan", "patient": "P-TEST", "source": "sim"}) as writer:
+        result = run_scan(robot, profile, plan, config, writer=writer, abort=abort)
+
+    assert press.pressed_ns is not None, "the retract ended before the abort"
+    # The real recording writer accepted every event (it raises on a time stamp that does not increase).
+    assert result.stats["recording_failed"] == 0.0
+    events = read_recording(path).events
+    assert np.all(np.diff([e.t_ns for e in events]) > 0)
+    assert [e.t_ns for e in events if e.kind == "safety"] == [e.t_ns for e in result.safety_events]
+    # The abort is recorded once, as a warning; the scan keeps the status it ended with.
+    assert result.status == ending
+    aborts = [e for e in result.safety_events if e.kind is SafetyKind.OPERATOR_ABORT]
+    assert len(aborts) == 1
+    assert not aborts[0].stops
+    assert aborts[0].t_ns >= press.pressed_ns
+    stops = [e for e in result.safety_events if e.stops]
+    assert [e.kind for e in stops] == ([] if ending == "completed" else [SafetyKind.MODEL_FAULT])
+    # The retract went on: one stop() starts it, the next ends it at the full distance, nothing in between.
+    retract_start, retract_end = robot.stop_calls[-2:]
+    assert not [t for t in robot.stop_calls if retract_start < t < retract_end]
+    lifted = np.array([p.position for t, p in robot.servo_targets if t >= retract_start])
+    assert np.all(np.diff(lifted[:, 2]) >= -1e-12)
+    assert lifted[-1, 2] - lifted[0, 2] == pytest.approx(0.03, abs=1e-6)
+    phases = [e.data["phase"] for e in events if e.kind == "phase"]
+    assert phases[-2:] == ["retract", "done"]
+    # Clear of the tissue: no contact, at rest, well above the surface (indented about 3 mm at 5 N).
+    assert result.final_state == "retracted"
+    world.advance(0.2)
+    assert not world.last_contact.in_contact
+    assert float(np.linalg.norm(world.robot.tcp_velocity)) < 1e-4
+    surface_z = float(np.asarray(world.patient.scan_start)[2])
+    assert world.robot.tcp_pose.position[2] > surface_z + 0.02
 
 
 def test_an_abort_before_the_start_moves_nothing(kit, world, plan_for) -> None:
@@ -152,3 +210,29 @@ def test_an_abort_before_the_start_moves_nothing(kit, world, plan_for) -> None:
     # The retract lifts the probe straight up from where it was; nothing moved it toward the patient first.
     assert all(p.position[2] >= start[2] - 1e-12 for _, p in robot.servo_targets)
     assert result.final_state == "retracted"
+
+
+def test_the_robots_own_stop_still_ends_a_retract_the_operator_aborted(kit, world_with, plan_for) -> None:
+    # The abort during the retract is only recorded; the robot's protective stop (3.2 s into the world, inside the 30 mm
+    # retract that starts about 3.0 s in) ends it where it is, and the final state says an operator must act.
+    world = world_with(FaultPlan(protective_stops_at_s=(3.2,)))
+    abort = threading.Event()
+    press = AbortPress(world, abort)
+    recorder = _recorder_arming(kit, press, Moment("retract", "retract", None, 0.05), None)
+    robot = kit.FaultyRobot(world, kit.Faults())
+    config = ControlConfig(safety=SafetyConfig(retract_distance_m=0.03))
+
+    result = run_scan(robot, PROFILE, plan_for(world, 0.02), config, writer=recorder, abort=abort)
+
+    assert press.pressed_ns is not None
+    assert [(e.kind, e.stops) for e in result.safety_events] == [
+        (SafetyKind.OPERATOR_ABORT, False),
+        (SafetyKind.PROTECTIVE_STOP, True),
+    ]
+    retract_ns = next(t for t, k, d in recorder.events if k == "phase" and d["phase"] == "retract")
+    assert retract_ns < result.safety_events[1].t_ns
+    assert 0.0 < result.safety_events[1].values["retracted_mm"] < 30.0
+    assert result.status == "completed"
+    assert result.final_state.startswith("not retracted")
+    assert world.robot.mode is RobotMode.PROTECTIVE_STOP  # never cleared by software
+    assert np.all(np.diff([t for t, _, _ in recorder.events]) > 0)

@@ -42,3 +42,8 @@ def test_inconsistent_safety_settings_are_refused() -> None:
         SafetyConfig(retract_speed_m_s=0.1)  # above the 60 mm/s speed limit the streamed retract is checked against
     with pytest.raises(ValidationError):
         SafetyConfig(unknown_limit=3.0)
+
+
+def test_a_retract_too_short_to_leave_the_tissue_is_refused() -> None:
+    with pytest.raises(ValidationError, match="retract_distance_m"):
+        SafetyConfig(retract_distance_m=0.003)  # about the tissue's indentation at 5 N on phantom C

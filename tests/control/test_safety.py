@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
 
-from sonorepro.control import SafetyConfig, SafetyKind, SafetySupervisor
+from sonorepro.control import SafetyConfig, SafetyEvent, SafetyKind, SafetySupervisor
 from sonorepro.control.reference import normal_orientation
 from sonorepro.hardware.interfaces import Pose, RobotMode, RobotState, Wrench
 
@@ -160,3 +161,12 @@ def test_a_target_below_the_floor_is_raised_to_it_not_faulted() -> None:
     assert decision.target_n == 2.0
     assert decision.event.kind is SafetyKind.TARGET_CLAMPED
     assert supervisor.clamp_target(TICK, 0.5, floor_n=0.0).target_n == pytest.approx(2.0 - 0.12)  # approach: no floor
+
+
+def test_a_non_finite_value_is_recorded_as_null() -> None:
+    # The recording and the server store events as JSON, which has no NaN: the value becomes null, the message
+    # still names it.
+    event = SafetyEvent(1, SafetyKind.MODEL_FAULT, "model output nan N", {"target_n": math.nan, "cap_n": 30.0})
+    record = event.as_record()
+    assert record["values"] == {"target_n": None, "cap_n": 30.0}
+    assert json.loads(json.dumps(record, allow_nan=False)) == record

@@ -131,13 +131,16 @@ def test_speed(kit, world) -> None:
 )
 def test_sensor_and_timing_watchdogs(kit, world, plan_for, faults, kind) -> None:
     result, recorder, robot = _scan(kit, world, plan_for(world, 0.02), _profile(), faults=kit.Faults(**faults))
-    if kind is not SafetyKind.STALE_SENSOR:
+    if kind is SafetyKind.MISSED_DEADLINES:
         _assert_stopped_by(kind, result, recorder, robot, world)
         return
-    # A state that no longer updates cannot confirm the retract: the arm is sent up, the final state says so.
+    # A sensor that no longer updates cannot confirm the retract: the arm is sent up the full distance, and the
+    # final state says it could not confirm the probe is clear (a stale state never shows the arrival; a frozen
+    # wrench still shows the contact it froze with).
     _assert_stopped_by(kind, result, recorder, robot, world, retracted=False)
     assert result.final_state.startswith("retracted, unconfirmed")
-    assert [e.kind for e in result.safety_events if not e.stops] == [SafetyKind.DEVICE_FAULT]
+    if kind is SafetyKind.STALE_SENSOR:
+        assert [e.kind for e in result.safety_events if not e.stops] == [SafetyKind.DEVICE_FAULT]
     assert not world.last_contact.in_contact  # the ground truth: the probe did leave the patient
 
 
@@ -230,3 +233,29 @@ def test_target_slightly_beyond_the_cap_is_clamped_and_the_scan_goes_on(kit, wor
     assert [e.kind for e in result.safety_events] == [SafetyKind.TARGET_CLAMPED]
     assert recorder.column("target_force").max() == pytest.approx(12.0)
     assert result.final_state == "retracted"
+
+
+def test_a_retract_that_ends_still_reading_contact_is_unconfirmed(kit, world, plan_for) -> None:
+    # The force reading freezes at the start of the retract (about 6 N of contact): the retract keeps its bounded
+    # distance and, since the sensor cannot show the probe is clear, the final state does not claim it is.
+    faults = kit.Faults()
+    robot = kit.FaultyRobot(world, faults)
+
+    class FreezeOnRetract(kit.MemoryRecorder):
+        def write_event(self, t_ns: int, kind: str, data: Any) -> None:
+            super().write_event(t_ns, kind, data)
+            if kind == "phase" and data["phase"] == "retract":
+                faults.freeze_at_s = world.elapsed_s
+
+    recorder = FreezeOnRetract()
+    result = run_scan(robot, _profile(), plan_for(world, 0.02), _config(), writer=recorder)
+
+    assert result.status == "completed"
+    assert result.final_state.startswith("retracted, unconfirmed: the force sensor still reads")
+    assert "check the probe is off the patient" in result.final_state
+    done = [d for _, k, d in recorder.events if k == "phase" and d["phase"] == "done"]
+    assert done[0]["contact_force_n"] > ControlConfig().safety.contact_loss_n
+    retract_start = robot.stop_calls[-2]
+    lifted = np.array([p.position for t, p in robot.servo_targets if t >= retract_start])
+    assert lifted[-1, 2] - lifted[0, 2] == pytest.approx(0.01, abs=1e-6)  # the full distance, and no more
+    assert not world.last_contact.in_contact  # the ground truth: the probe did leave the patient

@@ -43,7 +43,12 @@ class SafetyConfig(BaseModel):
     frozen_sensor_s: float = Field(0.1, gt=0.0, description="stop when the wrench repeats bit for bit this long")
     contact_loss_n: float = Field(0.8, ge=0.0, description="contact force below this while scanning is no contact")
     contact_loss_s: float = Field(0.15, gt=0.0, description="how long contact may be lost before the scan stops")
-    retract_distance_m: float = Field(0.03, gt=0.0, le=0.2, description="retract along the probe axis after a stop")
+    retract_distance_m: float = Field(
+        0.03,
+        ge=0.01,  # several times the tissue's indentation at scan forces (about 3 mm at 5 N on phantom C)
+        le=0.2,
+        description="retract along the probe axis after a stop; at least 10 mm so the probe leaves the tissue",
+    )
     retract_speed_m_s: float = Field(0.05, gt=0.0, le=0.25, description="retract speed (servo-streamed)")
     retract_accel_m_s2: float = Field(0.5, gt=0.0, le=2.0, description="retract acceleration (servo-streamed)")
 

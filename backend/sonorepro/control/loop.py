@@ -8,6 +8,8 @@ within one tick at any moment of a scan. Nothing in a tick waits on anything slo
 telemetry goes through a bounded queue to its own thread (the oldest sample is dropped, never the tick), images
 are drained without blocking and appended to the recording. Every stop ends in a retract along the probe axis and
 is recorded as a safety event; a protective or emergency stop is never cleared here (that is an operator action).
+The retract is the safe response to any stop, an operator abort included, so an abort during the retract is recorded
+and the retract goes on; only the robot's own stop or an unsafe command ends it early.
 """
 
 from __future__ import annotations
@@ -106,8 +108,9 @@ class ScanResult:
 
     ``status``: "completed" (reached the end point), "aborted" (operator abort) or "failed" (a safety stop or a
     device fault). ``final_state`` says where the robot was left ("retracted", or why it could not retract).
-    ``safety_events`` lists every event in order (warnings included, ``stops`` tells them apart). An operator
-    abort during the retract is listed but keeps the status the scan ended with.
+    ``safety_events`` lists every event in order of strictly increasing ``t_ns`` (warnings included, ``stops``
+    tells them apart). An operator abort during the retract is listed as a warning (the retract goes on) and keeps
+    the status the scan ended with.
     """
 
     status: Status
@@ -221,19 +224,37 @@ class _Scan:
         self.clock = robot.loop_clock(config.period_s)
         self.images_lost = False
         self.writer_failed = False
+        self.last_event_ns: int | None = None
+        self.abort_recorded = False  # the abort flag stays set: record it once
+        self.force_zeroed = False  # the contact force means something only once the sensor is zeroed in free air
 
     # -- recording --------------------------------------------------------------------------------------------
     def mark(self, t_ns: int, phase: Phase, **data: Any) -> None:
         self._write_event(t_ns, "phase", {"phase": phase, **data})
 
     def record_event(self, event: SafetyEvent) -> None:
-        self.events.append(event)
         _log.warning("safety event %s: %s", event.kind.value, event.message)
-        self._write_event(event.t_ns, "safety", event.as_record())
+        t_ns = self._write_event(event.t_ns, "safety", event.as_record())
+        self.events.append(replace(event, t_ns=t_ns))
+        self.abort_recorded = self.abort_recorded or event.kind is SafetyKind.OPERATOR_ABORT
 
-    def _write_event(self, t_ns: int, kind: str, data: Mapping[str, Any]) -> None:
+    def _write_event(self, t_ns: int, kind: str, data: Mapping[str, Any]) -> int:
+        """Write one event; returns the time stamp it got (ns).
+
+        Events come from two clocks (the loop clock's tick starts, the robot state's own stamps) and several may
+        fall in one tick (a stop, the retract mark, an abort during the retract), while the recording demands
+        strictly increasing stamps per stream. So each event is stamped ``max(t_ns, previous + 1)``: the order
+        is the order the loop saw them, never earlier than their source and later by at most the gap between the
+        two clocks (a few ms on a UR). A record carrying its own ``t_ns`` (a safety event's) gets the same stamp,
+        so the recording and ``ScanResult`` agree.
+        """
+        if self.last_event_ns is not None:
+            t_ns = max(t_ns, self.last_event_ns + 1)
+        self.last_event_ns = t_ns
         if self.writer is None or self.writer_failed:
-            return
+            return t_ns
+        if "t_ns" in data:
+            data = {**data, "t_ns": t_ns}
         try:
             self.writer.write_event(t_ns, kind, data)
         except Exception:
@@ -241,6 +262,7 @@ class _Scan:
             # The event stays in ScanResult.safety_events; the failure is logged and flagged in the result.
             self.writer_failed = True
             _log.exception("recording the %s event failed", kind)
+        return t_ns
 
     def record_tick(
         self,
@@ -324,6 +346,7 @@ class _Scan:
                 return event
             self.robot.stop()  # end the stream before zeroing: the arm rests in free air
             self.robot.zero_force_sensor()
+            self.force_zeroed = True
         except SafetyStopError as error:
             return SafetyEvent(
                 self.clock.now_ns(), SafetyKind.PROTECTIVE_STOP, f"robot stopped moving to start: {error}"
@@ -337,25 +360,38 @@ class _Scan:
 
         The abort flag and the supervisor are checked at the start of every tick, so a stop costs at most one
         tick. Moving to the start gets every check; a retract (``retracting``) only what makes moving away unsafe:
-        the robot's mode, each command (finite, in the box, under the speed limit) and the operator's abort, unless
-        that abort is what caused the retract. The force, sensor and timing watchdogs are what it moves away from.
+        the robot's mode and each command (finite, in the box, under the speed limit). The force, sensor and
+        timing watchdogs are what it moves away from, and an operator abort asks for exactly what it is doing:
+        one pressed during the retract is recorded as a warning (``stops=False``) and the retract goes on.
         Returns the event that ended the move early, or None; a retract whose arrival the robot's read-back does
-        not confirm in time ends with a warning (``stops=False``), a move to the start with a device fault.
+        not confirm in time ends with a warning (``stops=False``), a move to the start with a device fault. Both
+        are bounded: the move's own length and duration plus ``settle_timeout_s``.
         """
         clock, cfg = self.clock, self.config
-        watch_abort = not (retracting and self.abort.is_set())
         end = np.asarray(motion.end.position, dtype=float)
         self.supervisor.resume()
         start_ns = clock.now_ns()
         sent = 0
         while True:
             tick_ns = clock.start_tick()
-            event = None if retracting else self.supervisor.check_timing(tick_ns)
-            if event is None and watch_abort and self.abort.is_set():
-                what = "retract stopped" if retracting else "scan aborted"
-                return SafetyEvent(tick_ns, SafetyKind.OPERATOR_ABORT, f"{what} by the operator")
-            if event is not None:
-                return event
+            notice: SafetyEvent | None = None
+            if retracting:
+                if not self.abort_recorded and self.abort.is_set():
+                    self.record_event(
+                        SafetyEvent(
+                            tick_ns,
+                            SafetyKind.OPERATOR_ABORT,
+                            "operator abort during the retract: the retract goes on (it is the safe response)",
+                            stops=False,
+                        )
+                    )
+                    notice = self.events[-1]
+            else:
+                event = self.supervisor.check_timing(tick_ns)
+                if event is None and self.abort.is_set():
+                    return SafetyEvent(tick_ns, SafetyKind.OPERATOR_ABORT, "scan aborted by the operator")
+                if event is not None:
+                    return event
             try:
                 state = self.robot.read_state()
             except DeviceError as error:
@@ -393,7 +429,7 @@ class _Scan:
                 return SafetyEvent(tick_ns, SafetyKind.PROTECTIVE_STOP, f"robot refused the move: {error}")
             except DeviceError as error:
                 return SafetyEvent(tick_ns, SafetyKind.DEVICE_FAULT, f"robot move command failed: {error}")
-            if self.pump is not None and sent % self.telemetry_every == 0:
+            if self.pump is not None and (notice is not None or sent % self.telemetry_every == 0):
                 pose_now = state.tcp_pose
                 self.pump.offer(
                     Telemetry(
@@ -407,6 +443,7 @@ class _Scan:
                         pose_now.orientation,
                         state.joint_positions,
                         pose.position,
+                        notice,
                     )
                 )
             sent += 1
@@ -519,8 +556,9 @@ class _Scan:
     def retract(self) -> tuple[str, Pose | None]:
         """servoStop, then stream ``retract_distance_m`` back along the probe axis; never clears a safety stop.
 
-        An operator abort during the retract stops the arm at once; the probe then counts as retracted when it is
-        already off the patient (contact force below ``contact_loss_n``), else the final state says it is not.
+        The retract is bounded (its distance, its duration plus ``settle_timeout_s``) and an operator abort does not
+        end it (``stream``). It counts as ``retracted`` only when the robot confirms the arrival and the probe is
+        clear of the tissue (contact force below ``contact_loss_n``); otherwise the final state says what is left.
         """
         cfg = self.config.safety
         try:
@@ -554,9 +592,20 @@ class _Scan:
             return f"not retracted: {error}", start
         lifted_mm = float((np.asarray(start.position) - np.asarray(final.tcp_pose.position)) @ axis) * 1e3
         if event is None:
-            self.mark(final.t_ns, "done")
+            pressing_n = contact_force(final)
+            self.mark(final.t_ns, "done", retracted_mm=lifted_mm, contact_force_n=pressing_n)
+            # Before the zeroing the probe was only sent to the hover pose, in free air, and the reading still
+            # carries the sensor's bias. After it, contact at the end of the full retract is either a real touch
+            # (the patient moved, the tissue was indented deeper) or a faulty sensor (often what stopped the
+            # scan): either way the probe is not known to be clear, and moving further is the operator's call,
+            # not an unbounded loop's.
+            if self.force_zeroed and pressing_n >= cfg.contact_loss_n:
+                return (
+                    f"retracted, unconfirmed: the force sensor still reads {pressing_n:.1f} N of contact after the "
+                    f"full {lifted_mm:.1f} mm retract; check the probe is off the patient",
+                    final.tcp_pose,
+                )
             return "retracted", final.tcp_pose
-        off_patient = contact_force(final) < cfg.contact_loss_n
         event = replace(
             event,
             message=f"{event.message} after {lifted_mm:.1f} of {cfg.retract_distance_m * 1e3:.0f} mm",
@@ -566,9 +615,6 @@ class _Scan:
         if not event.stops:
             self.mark(final.t_ns, "done")
             return f"retracted, unconfirmed: {event.message}; check the probe is off the patient", final.tcp_pose
-        if event.kind is SafetyKind.OPERATOR_ABORT and off_patient:
-            self.mark(final.t_ns, "done")
-            return "retracted", final.tcp_pose
         return f"not retracted: {event.message}; retract by hand or jog the arm away", final.tcp_pose
 
 
@@ -608,7 +654,9 @@ def run_scan(
         Recording to append robot state, control values, images and events to (the caller owns and closes it).
     abort : threading.Event, optional
         Set from any thread to stop; the loop sees it at the start of the next tick in every phase (the move to
-        the start and the retract are streamed through the same ticks), then sends ``stop()`` in that tick.
+        the start and the retract are streamed through the same ticks), then sends ``stop()`` in that tick and
+        retracts. Set during the retract, it is recorded as a warning and the retract goes on (it is the safe
+        response); only the robot's own stop or an unsafe command ends a retract early.
     telemetry : callable, optional
         Receives ``Telemetry`` at ``config.telemetry_rate_hz`` on its own thread; may be slow, never blocks a tick.
     ultrasound : UltrasoundSource, optional
@@ -645,6 +693,7 @@ def run_scan(
             event = SafetyEvent(scan.clock.now_ns(), kind, f"control loop failed: {error!r}")
         if event is not None:
             scan.record_event(event)
+            event = scan.events[-1]  # as recorded (its time stamp made strictly increasing)
             if pump is not None:
                 last = scan.last_state
                 if last is not None:

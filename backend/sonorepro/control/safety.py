@@ -55,12 +55,16 @@ class SafetyEvent:
     stops: bool = True
 
     def as_record(self) -> dict[str, object]:
-        """A JSON-ready dict (for the recording's event stream and reports)."""
+        """A JSON-ready dict (for the recording's event stream and reports).
+
+        JSON has no NaN or infinity, and the recording refuses them: a non-finite value (a model fault's NaN
+        target) becomes ``None``; the message still names it.
+        """
         return {
             "t_ns": self.t_ns,
             "kind": self.kind.value,
             "message": self.message,
-            "values": dict(self.values),
+            "values": {name: value if math.isfinite(value) else None for name, value in self.values.items()},
             "stops": self.stops,
         }
 
