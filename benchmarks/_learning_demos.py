@@ -29,14 +29,14 @@ def simulator_available() -> bool:
     return True
 
 
-def demo_paths(source: str, scenario: str, n: int, out: Path, seed: int) -> list[Path]:
+def demo_paths(source: str, scenario: str, n: int, out: Path, seed: int, images: bool = False) -> list[Path]:
     """Write ``n`` demonstrations of ``scenario`` ("compression" or "standard") from ``source`` ("sim" or
-    "synthetic") into ``out``; returns their paths."""
+    "synthetic") into ``out``, the simulator's with ultrasound images when ``images``; returns their paths."""
     if source == "sim":
         from sonorepro.hardware.simulator.patients import patient_preset
         from sonorepro.hardware.simulator.sonographer import record_demonstrations
 
         preset = "phantom-c" if scenario == "compression" else "phantom-b"
-        return list(record_demonstrations(scenario, patient_preset(preset), n, out, seed=seed, images=False))
+        return list(record_demonstrations(scenario, patient_preset(preset), n, out, seed=seed, images=images))
     compressions = 3 if scenario == "compression" else 0
     return synthetic_module().make_demo_set(out, n, seed=seed, compressions=compressions, duration_s=20.0)

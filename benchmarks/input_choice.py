@@ -4,7 +4,8 @@ Protocol (the paper's: train on half, predict the other half, then swap): for ea
 demonstrations and predict the other 5, two ways:
 
 - ``own state``: each held-out demonstration's force predicted from its own scan state (time since contact start,
-  arc length, dwell), i.e. what the model says when the probe does what that demonstration did;
+  arc length registered to the model's pauses, dwell), i.e. what the model says when the probe does what that
+  demonstration did;
 - ``equal time``: the model following its reference scan, compared with the demonstration at equal time since
   contact start (what ``sonorepro evaluate`` reports);
 
@@ -27,12 +28,14 @@ from _learning_demos import demo_paths, simulator_available
 
 
 def _own_state_rmse(model, demos) -> list[float]:
-    from sonorepro.learning import prepare
+    from sonorepro.learning import prepare, registered_arclength
 
     out = []
     for demo in demos:
         p = prepare(demo)
-        mean, _ = model.predict(p.t_s, p.arclength_m, p.dwell_s)
+        # In the model's metres with the take's pauses on the model's, as the robot's path is (control.reference).
+        s = registered_arclength(p.arclength_m, p.dwell_s, model.reference_arclength_m, model.reference_dwell_s)
+        mean, _ = model.predict(p.t_s, s, p.dwell_s)
         out.append(float(np.sqrt(np.mean((mean - p.force) ** 2))))
     return out
 

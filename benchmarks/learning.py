@@ -1,13 +1,16 @@
 """Speed of the learning library: KMP fit and queries, Soft-DTW beside tslearn, the whole pipeline.
 
 Run: ``.venv/bin/python benchmarks/learning.py [--source sim|synthetic]``. Goals (issue 2): KMP fit at N=1000,
-O=3 under 1 s; single-point mean query under 20 us; whole pipeline on 10 demonstrations of 20 s at 1 kHz under 10 s.
+O=3 under 1 s (the full-covariance case is the headline: GMR gives full covariances); single-point mean query under
+20 us; whole pipeline on 10 demonstrations of 20 s at 1 kHz under 10 s (the simulator's MCAP takes, without and with
+ultrasound images, since the reader cannot skip the image channel).
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import os
 import sys
 import tempfile
 import time
@@ -42,44 +45,52 @@ def _latency_us(fn, n: int = 20000) -> tuple[float, float]:
 
 
 def bench_kmp() -> None:
+    from threadpoolctl import threadpool_limits
+
     from sonorepro.learning import KMP
 
     rng = np.random.default_rng(0)
     n, o = 1000, 3
     s = np.sort(rng.uniform(0, 1, (n, 1)), axis=0)
     mu = np.c_[np.sin(6 * s), np.cos(4 * s), s**2]
-    cov = np.repeat(np.eye(o)[None] * 0.1, n, axis=0)
-    kmp = KMP(sigma_f=2000.0, lam=1e-2, lam_c=10.0)
-    fit = _best(lambda: kmp.fit(s, mu, cov), 3)
-    print(f"KMP fit, N={n}, O={o}, covariances 0.1 I:        {fit * 1e3:8.1f} ms   (goal < 1000 ms; one shared factor)")
-    distinct = cov * np.array([1.0, 2.0, 3.0])[None, :, None]
-    fit_d = _best(lambda: KMP(2000.0, 1e-2, 10.0).fit(s, mu, distinct), 2)
-    print(f"KMP fit, N={n}, O={o}, distinct diagonal:       {fit_d * 1e3:8.1f} ms   (three N x N problems)")
     a = rng.normal(size=(n, o, o))
-    full = a @ np.swapaxes(a, 1, 2) * 0.05 + 0.01 * np.eye(o)
-    fit_f = _best(lambda: KMP(2000.0, 1e-2, 10.0).fit(s, mu, full), 1)
-    print(f"KMP fit, N={n}, O={o}, full covariances:        {fit_f * 1e3:8.1f} ms   (one 3N x 3N problem)")
+    full = a @ np.swapaxes(a, 1, 2) * 0.05 + 0.01 * np.eye(o)  # what GMR gives: coupled outputs
+    shared = np.repeat(np.eye(o)[None] * 0.1, n, axis=0)
+    distinct = shared * np.array([1.0, 2.0, 3.0])[None, :, None]
+    cases = (
+        ("full covariances (GMR), one 3N x 3N problem", full),
+        ("covariances 0.1 I, one shared N x N factor", shared),
+        ("distinct diagonal, three N x N problems", distinct),
+    )
+    for threads in (1, None):  # None: the BLAS default (2 threads here)
+        label = "1 BLAS thread " if threads == 1 else "BLAS default  "
+        with threadpool_limits(limits=threads):
+            for name, cov in cases:
+                fit = _best(lambda cov=cov: KMP(2000.0, 1e-2, 10.0).fit(s, mu, cov), 3)
+                goal = "   (goal < 1000 ms)" if cov is full else ""
+                print(f"KMP fit, N={n}, O={o}, {label}, {name}: {fit * 1e3:7.1f} ms{goal}")
+    kmp = KMP(sigma_f=2000.0, lam=1e-2, lam_c=10.0).fit(s, mu, shared)
     q = np.array([0.37])
     out = np.empty(o)
     med, p99 = _latency_us(lambda: kmp.predict_mean_one(q, out))
     print(f"KMP.predict_mean_one, N={n}, O={o}:          median {med:6.2f} us, p99 {p99:6.2f} us")
     queries = rng.uniform(0, 1, (1000, 1))
-    mean_t = _best(lambda: kmp.predict_mean(queries), 5)
-    full_t = _best(lambda: kmp.predict(queries), 3)
-    print(
-        f"batch of 1000 points, N={n}, O={o}:          mean {mean_t * 1e3:6.2f} ms, "
-        f"mean+covariance {full_t * 1e3:7.1f} ms"
-    )
-    add = _best(lambda: KMP(2000.0, 1e-2, 10.0).fit(s, mu, cov), 1)
-    base = KMP(2000.0, 1e-2, 10.0).fit(s, mu, cov)
-    via = np.array([[s[500, 0] + 1e-5], [1.5]])
+    with threadpool_limits(limits=1):
+        mean_t = _best(lambda: kmp.predict_mean(queries), 5)
+        full_t = _best(lambda: kmp.predict(queries), 3)
+        print(
+            f"batch of 1000 points, N={n}, O={o}, 1 thread: mean {mean_t * 1e3:6.2f} ms, "
+            f"mean+covariance {full_t * 1e3:7.1f} ms"
+        )
+        refit = _best(lambda: KMP(2000.0, 1e-2, 10.0).fit(s, mu, shared), 1)
+        via = np.array([[s[500, 0] + 1e-5], [1.5]])
 
-    def update() -> None:
-        k = copy.deepcopy(base)
-        k.add_points(via, np.zeros((2, o)), np.repeat(np.eye(o)[None] * 1e-4, 2, axis=0))
+        def update() -> None:
+            k = copy.deepcopy(kmp)
+            k.add_points(via, np.zeros((2, o)), np.repeat(np.eye(o)[None] * 1e-4, 2, axis=0))
 
-    upd = _best(update, 3)
-    print(f"add_points (1 replaced, 1 appended), N={n}:   {upd * 1e3:8.1f} ms   (full refit {add * 1e3:.1f} ms)")
+        upd = _best(update, 3)
+        print(f"add_points (1 replaced, 1 appended), N={n}:   {upd * 1e3:8.1f} ms   (full refit {refit * 1e3:.1f} ms)")
 
 
 def bench_softdtw() -> None:
@@ -101,11 +112,12 @@ def bench_softdtw() -> None:
     )
 
 
-def bench_pipeline(source: str) -> None:
-    from sonorepro.learning import load_demonstration, train_force_model
+def bench_pipeline(source: str, images: bool) -> None:
+    from sonorepro.learning import load_demonstration, prepare, train_force_model
 
     with tempfile.TemporaryDirectory() as tmp:
-        paths = demo_paths(source, "compression", 10, Path(tmp), seed=0)
+        paths = demo_paths(source, "compression", 10, Path(tmp), seed=0, images=images)
+        size_mb = sum(p.stat().st_size for p in paths) / 1e6
         start = time.perf_counter()
         demos = [load_demonstration(p) for p in paths]
         loaded = time.perf_counter()
@@ -113,13 +125,21 @@ def bench_pipeline(source: str) -> None:
         done = time.perf_counter()
         rows = sum(d.t_s.size for d in demos)
         duration = np.mean([d.duration_s for d in demos])
+        what = f"{source}, {'with' if images else 'no'} images, {size_mb:.0f} MB"
         print(
-            f"pipeline, 10 {source} compression demos ({duration:.1f} s each, {rows} wrench rows): "
+            f"pipeline, 10 compression demos ({what}; {duration:.1f} s each, {rows} wrench rows): "
             f"{done - start:5.2f} s (import {loaded - start:.2f} s, training {done - loaded:.2f} s; goal < 10 s)"
         )
         print(
             f"  model: {model.input_kind}, {len(model.pauses)} pauses, CV RMSE {model.provenance['cv_rmse_n']:.2f} N,"
             f" hyperparameters {model.provenance['hyperparameters']}"
+        )
+        t = np.linspace(0.0, model.duration_s, 4000)
+        raw = model.kmp.predict_mean(model.normalised_inputs(t, *model.reference_state(t)))[:, 0]
+        peak = np.mean([prepare(d).force.max() for d in demos])
+        print(
+            f"  along its reference: raw KMP mean {raw.min():.2f} .. {raw.max():.2f} N "
+            f"(demonstrations' mean peak {peak:.2f} N, low-passed)"
         )
         med, p99 = _latency_us(lambda: model.predict_mean_one(3.0, 0.02, 0.5))
         n_ref = model.provenance["hyperparameters"]["n_reference_points"]
@@ -137,7 +157,10 @@ def main() -> None:
     print(f"BLAS threads: {[i['num_threads'] for i in threadpool_info()]}")
     bench_kmp()
     bench_softdtw()
-    bench_pipeline(args.source)
+    bench_pipeline(args.source, images=False)
+    if args.source == "sim":
+        bench_pipeline(args.source, images=True)
+    print(f"load average (1, 5, 15 min): {os.getloadavg()}")
 
 
 if __name__ == "__main__":

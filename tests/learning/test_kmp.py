@@ -7,7 +7,7 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF
 
-from sonorepro.learning import KMP, NotFittedError
+from sonorepro.learning import KMP, NotFittedError, rbf_kernel
 
 
 def _points(n=40, n_in=2, seed=0, s2=0.3):
@@ -128,3 +128,26 @@ def test_coupled_outputs_follow_the_dense_formula() -> None:
     want = _dense_kmp(np.r_[s[keep], new_s], np.r_[mu[keep], new_mu], np.r_[cov[keep], new_cov], 3.0, 0.2, 3.0, queries)
     for got, expected in zip(kmp.predict(queries), want, strict=True):
         np.testing.assert_allclose(got, expected, atol=1e-8)
+
+
+def test_equal_regularisations_share_one_factor_and_match_the_dense_formula() -> None:
+    rng = np.random.default_rng(5)
+    s, mu, _ = _points(n=20)
+    a = rng.normal(size=(20, 2, 2))
+    cov = a @ np.swapaxes(a, 1, 2) * 0.1 + 1e-3 * np.eye(2)
+    queries = rng.uniform(0, 1, (5, 2))
+    kmp = KMP(3.0, 0.5, 0.5).fit(s, mu, cov)
+    for got, want in zip(kmp.predict(queries), _dense_kmp(s, mu, cov, 3.0, 0.5, 0.5, queries), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_kernel_has_no_subnormal_values() -> None:
+    from sonorepro.learning.kmp import KERNEL_FLOOR
+
+    s = np.linspace(0.0, 1.0, 400)[:, None]
+    gram = rbf_kernel(s, s, 2000.0)  # exp(-2000 d^2) spans every magnitude down to underflow
+    exact = np.exp(-2000.0 * (s - s.T) ** 2)
+    assert not np.any((gram > 0.0) & (gram < np.finfo(float).tiny))
+    kept = exact >= 10 * KERNEL_FLOOR  # clear of the floor, where rounding of the distance may move an entry
+    np.testing.assert_allclose(gram[kept], exact[kept], rtol=1e-9)
+    assert np.all(gram[exact < 0.1 * KERNEL_FLOOR] == 0.0)

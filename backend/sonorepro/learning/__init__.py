@@ -13,6 +13,7 @@ from sonorepro.learning.kmp import KMP, rbf_kernel
 from sonorepro.learning.model import FORMAT_VERSION, ForceModel, Pause
 from sonorepro.learning.pipeline import SearchGrid, train_force_model
 from sonorepro.learning.preprocessing import PreparedDemonstration, contact_interval, lowpass, prepare
+from sonorepro.learning.registration import registered_arclength
 from sonorepro.learning.shaping import cap_force, contact_level, scale_compression, with_endpoints
 from sonorepro.learning.softdtw import (
     align_set,
@@ -56,6 +57,7 @@ __all__ = [
     "parse_colect_csv",
     "prepare",
     "rbf_kernel",
+    "registered_arclength",
     "scale_compression",
     "soft_dtw",
     "soft_dtw_alignment",

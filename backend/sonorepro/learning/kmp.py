@@ -17,7 +17,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.linalg import cho_solve, solve_triangular
+from scipy.linalg.lapack import dpotrf
 
 from sonorepro.learning._validation import as_2d, check_positive
 from sonorepro.learning.errors import NotFittedError
@@ -28,12 +29,24 @@ FloatArray = NDArray[np.float64]
 DEFAULT_REPLACE_TOL = 5e-4
 
 
+#: Kernel values below this are set to 0. They change no sum in double precision, but left alone they, and their
+#: products inside a Cholesky factorisation, become subnormal floats, which x86 FPUs handle ~100x slower: a
+#: 3000 x 3000 factorisation (N = 1000, O = 3) took 1.2 s instead of 0.3 s. The error is < 1e-150 per entry, far
+#: below the ``lam * Sigma`` regularisation, so the matrices stay positive definite.
+KERNEL_FLOOR = 1e-150
+_KERNEL_FLOOR_EXPONENT = float(-np.log(KERNEL_FLOOR))
+
+
 def rbf_kernel(a: ArrayLike, b: ArrayLike, sigma_f: float) -> FloatArray:
-    """``exp(-sigma_f ||a_i - b_j||^2)`` for inputs ``a`` (n, I) and ``b`` (m, I); returns shape (n, m)."""
+    """``exp(-sigma_f ||a_i - b_j||^2)`` for inputs ``a`` (n, I) and ``b`` (m, I); returns shape (n, m).
+
+    Values below ``KERNEL_FLOOR`` are returned as 0 (see there).
+    """
     aa = np.asarray(a, dtype=float)
     bb = np.asarray(b, dtype=float)
     sq = (aa * aa).sum(axis=1)[:, None] + (bb * bb).sum(axis=1)[None, :] - 2.0 * aa @ bb.T
-    return np.asarray(np.exp(-sigma_f * np.maximum(sq, 0.0)), dtype=float)
+    exponent = sigma_f * np.maximum(sq, 0.0)
+    return np.where(exponent < _KERNEL_FLOOR_EXPONENT, np.exp(-exponent), 0.0)
 
 
 @numba.njit(cache=True)
@@ -104,6 +117,28 @@ def _block_diag(covariances: FloatArray) -> FloatArray:
         for j in range(b):
             out[i::b, j::b][np.diag_indices(n)] = covariances[:, i, j]
     return out
+
+
+def _factor(gram: FloatArray, blocks: FloatArray, reg: float) -> FloatArray:
+    """Lower Cholesky factor (N b, N b) of ``kron(gram, I_b) + reg * blockdiag(blocks)``, ``blocks`` (N, b, b).
+
+    Built in one buffer and factorised in place by LAPACK (which also zeroes the upper triangle): at N b = 3000
+    the ``np.kron``, block-diagonal, sum, ``cho_factor`` and ``np.tril`` temporaries were five 72 MB copies.
+    """
+    n, b, _ = blocks.shape
+    # Fortran order so LAPACK works on the buffer itself instead of a transposed copy.
+    a = np.zeros((n * b, n * b), order="F")
+    diagonal = np.arange(n) * b
+    for i in range(b):
+        a[i::b, i::b] = gram
+        for j in range(b):
+            a[diagonal + i, diagonal + j] += reg * blocks[:, i, j]
+    factor, info = dpotrf(a, lower=1, clean=1, overwrite_a=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(
+            f"the KMP system is not positive definite (LAPACK dpotrf info {info}); check the reference covariances"
+        )
+    return np.asarray(factor)
 
 
 def _output_groups(covariances: FloatArray) -> list[tuple[list[int], int]]:
@@ -181,10 +216,11 @@ class KMP:
         gram = rbf_kernel(s, s, self.sigma_f)
         self._factors_mean, self._factors_cov = [], []
         for group, block in self._groups:
-            kron = np.kron(gram, np.eye(block))
-            sigma = _block_diag(cov[:, group[:block]][:, :, group[:block]])
-            self._factors_mean.append(np.tril(cho_factor(kron + self.lam * sigma, lower=True)[0]))
-            self._factors_cov.append(np.tril(cho_factor(kron + self.lam_c * sigma, lower=True)[0]))
+            blocks = cov[:, group[:block]][:, :, group[:block]]
+            self._factors_mean.append(_factor(gram, blocks, self.lam))
+            # The two systems differ only in the regularisation: with lam == lam_c one factor serves both.
+            same = self.lam == self.lam_c
+            self._factors_cov.append(self._factors_mean[-1] if same else _factor(gram, blocks, self.lam_c))
         self._update_alpha()
         return self
 

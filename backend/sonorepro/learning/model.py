@@ -86,6 +86,10 @@ class ForceModel:
         Demonstration hashes, hyperparameters, library version, cross-validation error.
     force_cap_n : float or None
         Predictions never exceed this (``cap_force``).
+
+    Predictions are never negative: contact force is a push. The model is built so that its mean stays positive
+    where the demonstrations pressed (dwell normalised by, and saturated at, the reference's longest stand-still:
+    ``dwell_limit_s``); the clip at 0 N is only the last guarantee, for queries far from every demonstration.
     """
 
     def __init__(
@@ -119,6 +123,7 @@ class ForceModel:
         self._buffer_in = np.empty(self.input_offset.size)
         self._buffer_out = np.empty(1)
         self._inv_scale = 1.0 / self.input_scale
+        self._dwell_limit_s = float(np.max(self.reference_dwell_s)) if self.reference_dwell_s.size else 0.0
 
     # ------------------------------------------------------------------------------------------ the reference
     @property
@@ -135,6 +140,11 @@ class ForceModel:
         """Arc length (m) the reference scan has travelled ``time_s`` seconds after contact start."""
         return float(np.interp(time_s, self.reference_t_s, self.reference_arclength_m))
 
+    @property
+    def dwell_limit_s(self) -> float:
+        """The longest the reference scan stood still (s): a longer dwell is read as this one (``arclength_dwell``)."""
+        return self._dwell_limit_s
+
     def reference_state(self, time_s: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Arc length (m) and dwell (s) of the reference at times ``time_s`` shape (m,)."""
         t = np.atleast_1d(np.asarray(time_s, dtype=float))
@@ -146,7 +156,8 @@ class ForceModel:
     # ----------------------------------------------------------------------------------------- predictions
     def normalised_inputs(self, time_s: ArrayLike, arclength_m: ArrayLike, dwell_s: ArrayLike) -> FloatArray:
         """The KMP inputs shape (m, I) for scan states given as arrays shape (m,)."""
-        return (state_inputs(self.input_kind, time_s, arclength_m, dwell_s) - self.input_offset) * self._inv_scale
+        raw = state_inputs(self.input_kind, time_s, arclength_m, dwell_s, dwell_limit_s=self._dwell_limit_s)
+        return (raw - self.input_offset) * self._inv_scale
 
     def predict(self, time_s: ArrayLike, arclength_m: ArrayLike, dwell_s: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Mean force (N) and its variance (N²), shape (m,) each, at scan states given as arrays shape (m,).
@@ -154,8 +165,8 @@ class ForceModel:
         ``time_s`` since contact start (s), ``arclength_m`` travelled (m), ``dwell_s`` at the current place (s).
         """
         mean, cov = self.kmp.predict(self.normalised_inputs(time_s, arclength_m, dwell_s))
-        force = mean[:, 0] if self.force_cap_n is None else np.minimum(mean[:, 0], self.force_cap_n)
-        return force, cov[:, 0, 0]
+        cap = np.inf if self.force_cap_n is None else self.force_cap_n
+        return np.clip(mean[:, 0], 0.0, cap), cov[:, 0, 0]
 
     def predict_mean_one(self, time_s: float, arclength_m: float, dwell_s: float) -> float:
         """Mean force (N) at one scan state: the 500 Hz control path (a few microseconds, no array allocation)."""
@@ -166,9 +177,9 @@ class ForceModel:
         else:
             buf[0] = (arclength_m - self.input_offset[0]) * self._inv_scale[0]
             if kind == "arclength_dwell":
-                buf[1] = (dwell_s - self.input_offset[1]) * self._inv_scale[1]
+                buf[1] = (min(dwell_s, self._dwell_limit_s) - self.input_offset[1]) * self._inv_scale[1]
         _mean_one(buf, self.kmp.inputs_, self.kmp.alpha_, self.kmp.sigma_f, self._buffer_out)
-        value = float(self._buffer_out[0])
+        value = max(float(self._buffer_out[0]), 0.0)
         return value if self.force_cap_n is None else min(value, self.force_cap_n)
 
     def predict_along_reference(self, time_s: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -23,6 +23,7 @@ from sonorepro.learning.inputs import DEFAULT_INPUT_KIND, check_input_kind, demo
 from sonorepro.learning.kmp import KMP
 from sonorepro.learning.model import ForceModel, Pause, library_version
 from sonorepro.learning.preprocessing import DEFAULT_RATE_HZ, PreparedDemonstration, prepare
+from sonorepro.learning.registration import registered_to
 from sonorepro.learning.softdtw import align_to_reference, medoid_index, pairwise_soft_dtw
 
 FloatArray = NDArray[np.float64]
@@ -39,6 +40,8 @@ GMM_STEP = 2
 WARM_EM_ITERATIONS = 10
 #: A still segment shorter than this (s) is a hesitation, not a pause the robot should copy.
 MIN_PAUSE_S = 0.5
+#: Smallest dwell normaliser (s): a reference that never stood still must not blow tracker jitter up to unit range.
+MIN_DWELL_SCALE_S = 1.0
 #: Reference points per second of reference scan, clipped to the paper's N = 30..180.
 POINTS_PER_S = 8.0
 N_POINTS_RANGE = (30, 180)
@@ -72,6 +75,8 @@ class _Trainer:
         self.kind = input_kind
         self.random_state = random_state
         scale = float(np.std(np.concatenate([p.force for p in prepared]))) or 1.0
+        #: The GMM sees force / this (N), so every axis has about unit spread (see ``gmr_points``).
+        self.force_scale = scale
         self.features = [_alignment_feature(p, scale) for p in prepared]
         self.distances = pairwise_soft_dtw(self.features, ALIGN_GAMMA) if len(prepared) > 1 else np.zeros((1, 1))
         self._aligned_time: dict[tuple[int, int], FloatArray] = {}
@@ -91,17 +96,34 @@ class _Trainer:
                 self._aligned_time[key] = np.interp(np.arange(d.t_s.size), order, ref_t)
         return self._aligned_time[key]
 
+    def dwell_limit(self, ref: int) -> float:
+        """The longest the reference stood still (s): the dwell input saturates there (``inputs``)."""
+        return float(np.max(self.prepared[ref].dwell_s))
+
+    def inputs(self, demo: int, ref: int, time_s: FloatArray | None = None) -> FloatArray:
+        """Raw inputs (n, I) of demonstration ``demo`` as a model whose reference is ``ref`` sees them: arc length
+        registered to the reference's pauses (``registration``), dwell saturated at the reference's longest."""
+        d, r = self.prepared[demo], self.prepared[ref]
+        s = registered_to(d, r) if self.kind in ("arclength", "arclength_dwell") else None
+        return demo_inputs(self.kind, d, time_s, arclength_m=s, dwell_limit_s=self.dwell_limit(ref))
+
     def training_data(self, members: Sequence[int], ref: int) -> FloatArray:
         """Joint raw [inputs, force] rows of the member demonstrations (phase: on the reference's time line)."""
         blocks = []
         for k in members:
             t = self.aligned_time(k, ref) if self.kind == "phase" else None
-            x = demo_inputs(self.kind, self.prepared[k], t)
+            x = self.inputs(k, ref, t)
             blocks.append(np.c_[x, self.prepared[k].force][::GMM_STEP])
         return np.concatenate(blocks)
 
     def normaliser(self, ref: int) -> tuple[FloatArray, FloatArray]:
-        """Offset and scale of the raw inputs: unit range over the reference scan (its duration for dwell)."""
+        """Offset and scale of the raw inputs: unit range over the reference scan.
+
+        Dwell is scaled by its own range (the reference's longest stand-still), not by the scan's duration: with
+        one isotropic kernel length scale, a dwell squeezed into a quarter of the unit range made the scale CV
+        picks for the slide (arc length) several seconds wide in dwell, too wide for a release that takes one
+        second; the KMP then overshot the release to a negative force at the end of the pause.
+        """
         r = self.prepared[ref]
         length = max(float(r.arclength_m[-1]), 1e-3)
         if self.kind == "phase":
@@ -110,14 +132,14 @@ class _Trainer:
             return np.zeros(1), np.array([max(float(np.ptp(r.position[:, 0])), 1e-3)])
         if self.kind == "arclength":
             return np.zeros(1), np.array([length])
-        return np.zeros(2), np.array([length, r.duration_s])
+        return np.zeros(2), np.array([length, max(self.dwell_limit(ref), MIN_DWELL_SCALE_S)])
 
     def reference_inputs(self, ref: int) -> FloatArray:
         """Raw inputs of the N reference points, evenly spaced in time along the reference scan."""
         r = self.prepared[ref]
         n = int(np.clip(round(r.duration_s * POINTS_PER_S), *N_POINTS_RANGE))
         idx = np.round(np.linspace(0, r.t_s.size - 1, n)).astype(int)
-        return demo_inputs(self.kind, r)[idx]
+        return self.inputs(ref, ref)[idx]
 
     def gmr_points(
         self, members: Sequence[int], ref: int, n_components: int, init: GaussianMixtureParams | None = None
@@ -127,6 +149,9 @@ class _Trainer:
         offset, scale = self.normaliser(ref)
         data = self.training_data(members, ref)
         data[:, :-1] = (data[:, :-1] - offset) / scale
+        # Force in N spreads over ~6 N against inputs in 0..1: k-means initialisation and EM then spend the
+        # components on force levels and flattened a compression's plateau by 3 N on the simulator's takes.
+        data[:, -1] /= self.force_scale
         params = fit_gmm(
             data,
             min(n_components, data.shape[0] // 10),
@@ -137,7 +162,7 @@ class _Trainer:
         )
         s = (self.reference_inputs(ref) - offset) / scale
         mean, cov = gmr(params.weights, params.means, params.covariances, s)
-        return (s, mean, cov, offset, scale), params
+        return (s, mean * self.force_scale, cov * self.force_scale**2, offset, scale), params
 
 
 def train_force_model(
@@ -202,14 +227,15 @@ def _train(
     combos = list(itertools.product(search.length_scales, search.lams))
     errors = np.zeros((len(search.n_components), len(combos)))
     fold_cache: dict[tuple[int, int], tuple[FloatArray, ...]] = {}
+    fold_refs: dict[int, int] = {}
     for held_out in everyone:
         members = [k for k in everyone if k != held_out]
-        fold_ref = medoid_index(trainer.distances, members)
+        fold_ref = fold_refs[held_out] = medoid_index(trainer.distances, members)
         target = prepared[held_out].force
         for c, n_comp in enumerate(search.n_components):
             (s, mean, cov, offset, scale), _ = trainer.gmr_points(members, fold_ref, n_comp, full[c][1])
             fold_cache[(held_out, c)] = (s, mean, cov, offset, scale)
-            queries = (demo_inputs(input_kind, prepared[held_out]) - offset) / scale
+            queries = (trainer.inputs(held_out, fold_ref) - offset) / scale
             for j, (length, lam) in enumerate(combos):
                 kmp = KMP(1.0 / (2.0 * length**2), lam, 1.0).fit(s, mean, cov)
                 pred = kmp.predict_mean(queries)[:, 0]
@@ -224,7 +250,7 @@ def _train(
     nll = np.zeros(len(search.lam_cs))
     for held_out in everyone:
         s, mean, cov, offset, scale = fold_cache[(held_out, int(c_best))]
-        queries = (demo_inputs(input_kind, prepared[held_out]) - offset) / scale
+        queries = (trainer.inputs(held_out, fold_refs[held_out]) - offset) / scale
         for i, lam_c in enumerate(search.lam_cs):
             m, v = KMP(sigma_f, lam, lam_c).fit(s, mean, cov).predict(queries)
             var = np.maximum(v[:, 0, 0], 1e-6)
