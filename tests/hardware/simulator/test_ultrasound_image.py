@@ -144,18 +144,32 @@ def test_a_healthy_vein_becomes_a_thin_bright_line_and_the_artery_stays_open() -
     assert closed_image[probe.ellipse_radius(artery) < 0.7].mean() < 25.0
 
 
-def test_a_thrombosed_vein_stays_open_with_echoes_inside() -> None:
-    patient = patient_preset("phantom-c", thrombus=Thrombus(at_mm=60.0, length_mm=30.0))
-    probe = Probe(patient)
-    healthy = Probe(patient_preset("phantom-c"))
+@pytest.mark.parametrize("preset", ["phantom-c", "forearm"])
+def test_an_acute_thrombus_is_hypoechoic_and_keeps_the_vein_round(preset: str) -> None:
+    patient = patient_preset(preset, thrombus=Thrombus(at_mm=60.0, length_mm=30.0))
+    probe, healthy = Probe(patient), Probe(patient_preset(preset))
     image, sections = probe.frame(30.0)
     vein = next(s for s in sections if s.name == patient.target_vein)
     assert vein.thrombosed
-    inside = probe.ellipse_radius(vein) < 0.7
+    radius = next(v.radius_m for v in patient.vessels if v.name == patient.target_vein)
+    assert vein.half_height_m > 0.9 * radius  # the tissue model: thrombus keeps the vein round under 30 N
+    rho = probe.ellipse_radius(vein)
+    # The centre, clear of the wall's blur (0.3 mm) even in a 3.6 mm forearm vein.
+    inside = rho < 0.5
+    assert inside.sum() > 0.2 * np.pi * (vein.half_width_m * vein.half_height_m) / np.prod(
+        [s * 1e-3 for s in probe.renderer.mm_per_pixel]
+    )
+    # The tissue around it: the same rows, away from every vessel.
+    depth, _ = probe.pixel_coords()
+    rows = np.abs(depth - vein.depth_m) < 0.5 * vein.half_height_m
+    tissue = rows & np.all([probe.ellipse_radius(s) > 1.8 for s in sections], axis=0)
     healthy_image, healthy_sections = healthy.frame(5.0)
-    healthy_inside = healthy.ellipse_radius(next(s for s in healthy_sections if s.name == patient.target_vein)) < 0.7
-    assert image[inside].mean() > healthy_image[healthy_inside].mean() + 25.0
-    assert inside.sum() > 0.8 * healthy_inside.sum()  # about as big as an uncompressed vein
+    healthy_vein = next(s for s in healthy_sections if s.name == patient.target_vein)
+    blood = healthy_image[healthy.ellipse_radius(healthy_vein) < 0.5]
+    # Hypoechoic: clearly darker than the tissue around it, clearly brighter than blood, with echoes that vary.
+    assert np.median(image[inside]) < 0.7 * np.median(image[tissue])
+    assert np.median(image[inside]) > np.median(blood) + 15.0
+    assert image[inside].std() > 5.0
 
 
 def test_posterior_acoustic_enhancement_below_a_lumen() -> None:

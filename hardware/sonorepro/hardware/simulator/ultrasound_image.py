@@ -10,8 +10,9 @@ then ``grey = 255 * (20 log10(amplitude) - floor_db) / dynamic_range_db``.
   ``r / (1 - strain)`` before the probe pressed), instead of re-randomising them.
 - Layers: bright skin, hypoechoic fat with bright septa, mid-grey muscle with bright specks, bright fascia lines.
 - Vessels from ``TissueModel.cross_section``: anechoic lumens, bright specular walls (strongest where the beam meets
-  them at right angles, top and bottom), posterior acoustic enhancement below fluid, echogenic thrombus. A collapsed
-  vein is its two walls touching: a thin bright line.
+  them at right angles, top and bottom), posterior acoustic enhancement below fluid. An acute thrombus fills the
+  lumen hypoechoic: dark grey with faint blotchy internal echoes, darker than the tissue around it and brighter
+  than blood. A collapsed vein is its two walls touching: a thin bright line.
 - Depth falloff as left over after time-gain compensation; no image without contact, a dim and laterally partial
   image while the contact force is below the patient's ``good_contact_force_n``.
 
@@ -42,9 +43,16 @@ _FLUID_ENHANCEMENT_DB_PER_M = 1000.0
 # Electronic noise relative to tissue of echogenicity 1, drawn from a bank of precomputed frames.
 _NOISE_AMPLITUDE = 0.05
 _NOISE_BANK = 8
-# Echogenicities relative to tissue: blood is anechoic, thrombus echogenic, walls and fascia specular reflectors.
+# Echogenicities relative to tissue: blood is anechoic, walls and fascia specular reflectors.
 _LUMEN_ECHO = 0.015
-_THROMBUS_ECHO = 0.7
+# Acute thrombus (days old, the one a DVT scan looks for) is hypoechoic: about 9 dB below the tissue around the vein,
+# but not below -22 dB of unit tissue, where its faint internal echoes, with the electronic noise, still show as dark
+# grey rather than black (blood): 9 dB under the dark fat of a forearm would draw it as black as blood. Measured on
+# the centre of the vein: about 0.5 of the tissue's grey level on phantom-c, 0.6 in the forearm's fat. The blotchy
+# texture (structure channel 2, about 0..1) varies it by -+40 %.
+_THROMBUS_RELATIVE_ECHO = 0.35
+_THROMBUS_MIN_ECHO = 0.08
+_THROMBUS_TEXTURE = 0.4
 _WALL_ECHO = 7.0
 _ARTERY_WALL_FACTOR = 1.4  # the muscular arterial wall echoes more than the thin venous one
 _WALL_SIGMA_M = 0.0003
@@ -250,10 +258,14 @@ class BModeRenderer:
         distance = (rho - 1.0) / np.maximum(grad, np.float32(1e-3))
         normal_z2 = gz**2 / np.maximum(gx**2 + gz**2, np.float32(1e-12))
         lumen = rho < 1.0
-        lumen_echo = np.float32(_LUMEN_ECHO) + np.float32(section.thrombus_fraction * _THROMBUS_ECHO) * (
-            0.4 + 1.2 * thrombus_texture[r0:r1, c0:c1]
-        )
         patch = echo[r0:r1, c0:c1]
+        lumen_echo: Float32Array = np.full(patch.shape, _LUMEN_ECHO, dtype=np.float32)
+        if section.thrombus_fraction > 0.0:
+            # The tissue the vein lies in: the median over the full rows it spans (vessels take a minority of them).
+            surrounding = float(np.median(echo[r0:r1][np.abs(v) < 1.0]))
+            lumen_echo = lumen_echo + np.float32(section.thrombus_fraction) * _thrombus_echo(
+                surrounding, thrombus_texture[r0:r1, c0:c1]
+            )
         patch[lumen] = lumen_echo[lumen]
         # Specular walls: bright where the beam hits them head-on, fading at the lateral walls.
         wall_echo = _WALL_ECHO * (_ARTERY_WALL_FACTOR if section.kind == "artery" else 1.0)
@@ -281,3 +293,9 @@ class BModeRenderer:
         aperture = 1.0 / (1.0 + np.exp(-edge))
         gain_db = -24.0 * (1.0 - quality) ** 2
         return (aperture * np.float32(10.0 ** (gain_db / 20.0))).astype(np.float32)
+
+
+def _thrombus_echo(surrounding: float, texture: Float32Array) -> Float32Array:
+    """Echogenicity of an acute thrombus (texture's shape) in tissue of echogenicity ``surrounding`` (module doc)."""
+    level = max(_THROMBUS_RELATIVE_ECHO * surrounding, _THROMBUS_MIN_ECHO)
+    return (np.float32(level) * (1.0 + np.float32(_THROMBUS_TEXTURE) * (2.0 * texture - 1.0))).astype(np.float32)
