@@ -1,0 +1,130 @@
+"""The FastAPI application factory."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from fastapi import APIRouter, FastAPI
+from fastapi.routing import APIRoute
+from fastapi.staticfiles import StaticFiles
+
+from sonorepro.api import errors
+from sonorepro.api.routers import (
+    audit,
+    auth,
+    demonstrations,
+    health,
+    jobs,
+    live,
+    models,
+    patients,
+    recordings,
+    scans,
+    telemetry,
+    users,
+)
+from sonorepro.api.security import SecurityHeadersMiddleware
+from sonorepro.services.context import ServerContext, build_context
+from sonorepro.services.scans import ScanExecutor
+from sonorepro.settings import Settings, load_settings
+
+if TYPE_CHECKING:
+    from sonorepro.live import LiveView
+
+API_PREFIX = "/api/v1"
+
+
+def _operation_id(route: APIRoute) -> str:
+    # Readable ids for generated clients: "patients-create_patient".
+    return f"{route.tags[0]}-{route.name}" if route.tags else route.name
+
+
+def _frontend_dist(settings: Settings) -> Path | None:
+    candidate = settings.frontend_dist or Path(__file__).resolve().parents[3] / "frontend" / "dist"
+    return candidate if (candidate / "index.html").is_file() else None
+
+
+def _live_view(settings: Settings, given: LiveView | None) -> tuple[LiveView | None, bool]:
+    """The view scans feed and whether this app owns (started, will stop) it."""
+    if given is not None:
+        return given, False
+    if not settings.live_view:
+        return None, False
+    from sonorepro.live import LiveView
+
+    view = LiveView(port=settings.live_view_port)
+    view.start()
+    return view, True
+
+
+def create_app(
+    settings: Settings | None = None,
+    *,
+    context: ServerContext | None = None,
+    scan_executor: ScanExecutor | None = None,
+    live_view: LiveView | None = None,
+) -> FastAPI:
+    """The clinical server. The database is migrated and the workers started when the app starts (lifespan).
+
+    ``context`` lets a caller (the demo, tests) build the parts itself; ``scan_executor`` replaces how scans
+    run (default: the control loop on the configured hardware). With ``settings.live_view`` the lifespan starts
+    the live 3D view on 127.0.0.1 (reached through ``/api/v1/live/``) and every scan feeds it; ``live_view``
+    is one the caller started and stops itself (shared between apps in tests).
+    """
+    settings = settings or (context.settings if context is not None else load_settings())
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        server = context or build_context(settings, scan_executor=scan_executor)
+        app.state.context = server
+        view, owned = _live_view(settings, live_view)
+        app.state.live_view = view
+        if view is not None:
+            from sonorepro.live.executor import with_live_view
+
+            server.scans.executor = with_live_view(server.scans.executor, view)
+        server.start()
+        try:
+            yield
+        finally:
+            server.stop()
+            if owned and view is not None:
+                view.stop()
+
+    # The bundled Swagger/ReDoc pages load scripts from a CDN: off (no network at run time, strict CSP).
+    app = FastAPI(
+        title="sonorepro",
+        version="1",
+        summary="Robotic follow-up ultrasound: patients, demonstrations, force models and robot scans.",
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
+        openapi_url=f"{API_PREFIX}/openapi.json",
+        generate_unique_id_function=_operation_id,
+    )
+    errors.install(app)
+    app.add_middleware(SecurityHeadersMiddleware)
+    api = APIRouter(prefix=API_PREFIX)
+    for module in (
+        health,
+        auth,
+        users,
+        patients,
+        demonstrations,
+        recordings,
+        models,
+        jobs,
+        scans,
+        telemetry,
+        live,
+        audit,
+    ):
+        api.include_router(module.router)
+    app.include_router(api)
+    dist = _frontend_dist(settings)
+    if dist is not None:
+        app.mount("/", StaticFiles(directory=dist, html=True), name="frontend")
+    return app

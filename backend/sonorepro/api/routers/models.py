@@ -1,0 +1,67 @@
+from __future__ import annotations
+
+import uuid
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+
+from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, SessionDep
+from sonorepro.api.schemas.models import ModelCreate, ModelProfile, ModelPublic, ModelsPublic
+from sonorepro.services import models, profile
+
+router = APIRouter(tags=["models"])
+
+
+@router.post("/patients/{patient_id}/models", response_model=ModelPublic, status_code=202)
+def train_model(
+    patient_id: uuid.UUID, body: ModelCreate, user: ClinicalUser, db: SessionDep, context: ContextDep
+) -> ModelPublic:
+    """Queue training from approved demonstrations; follow ``job_id`` for progress."""
+    hyper: dict[str, object] = {"random_state": body.random_state}
+    if body.input_kind is not None:
+        hyper["input_kind"] = body.input_kind
+    model = models.request_training(
+        db,
+        context.queue,
+        user,
+        patient_id,
+        demonstration_ids=body.demonstration_ids,
+        source_patient_ids=body.source_patient_ids,
+        hyperparameters=hyper,
+    )
+    return ModelPublic.model_validate(model)
+
+
+@router.get("/patients/{patient_id}/models", response_model=ModelsPublic)
+def list_models(patient_id: uuid.UUID, user: Reader, db: SessionDep, page: PageDep) -> ModelsPublic:
+    rows, count = models.list_models(db, patient_id, offset=page.offset, limit=page.limit)
+    return ModelsPublic(data=[ModelPublic.model_validate(m) for m in rows], count=count)
+
+
+@router.get("/models/{model_id}", response_model=ModelPublic)
+def get_model(model_id: uuid.UUID, user: Reader, db: SessionDep) -> ModelPublic:
+    return ModelPublic.model_validate(models.get_model(db, model_id))
+
+
+@router.get("/models/{model_id}/profile", response_model=ModelProfile)
+def model_profile(
+    model_id: uuid.UUID,
+    user: Reader,
+    db: SessionDep,
+    context: ContextDep,
+    points: Annotated[int, Query(ge=10, le=2000, description="Samples per curve.")] = 400,
+    cap_n: Annotated[float | None, Query(gt=0, description="Force cap (N) a scan would apply.")] = None,
+    compression_scale: Annotated[float, Query(ge=0.2, le=1.5, description="Compression scale.")] = 1.0,
+) -> ModelProfile:
+    """What a scan with these options follows: mean and std along the model's reference, its pauses, and the
+    training demonstrations since contact."""
+    body = profile.model_profile(
+        db,
+        context.blobs,
+        model_id,
+        profile.Shaping(cap_n=cap_n, compression_scale=compression_scale),
+        points=points,
+        force_limit_n=context.settings.force_limit_n,
+        scratch_dir=context.settings.data_dir / "exports",
+    )
+    return ModelProfile.model_validate(body)

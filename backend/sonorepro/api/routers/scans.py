@@ -1,0 +1,89 @@
+from __future__ import annotations
+
+import uuid
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response
+
+from sonorepro.api.deps import ClinicalUser, Clinician, ContextDep, PageDep, Reader, SessionDep
+from sonorepro.api.schemas.scans import ScanAbort, ScanCreate, ScanPublic, ScansPublic, ScanStrip, ScanTrace
+from sonorepro.services import dicom, scans, traces
+
+router = APIRouter(tags=["scans"])
+
+
+@router.post("/patients/{patient_id}/scans", response_model=ScanPublic, status_code=202)
+def start_scan(
+    patient_id: uuid.UUID, body: ScanCreate, user: Clinician, db: SessionDep, context: ContextDep
+) -> ScanPublic:
+    """Start a follow-up scan on a robot (clinicians only); one scan per robot at a time."""
+    options = scans.ScanOptions(
+        controller=body.controller,
+        sim_patient=body.sim_patient,
+        sim_thrombus=body.sim_thrombus,
+        seed=body.seed,
+        cap_n=body.cap_n,
+        compression_scale=body.compression_scale,
+    )
+    scan = context.scans.start(db, user, patient_id, body.model_id, body.robot, options)
+    return ScanPublic.model_validate(scan)
+
+
+@router.get("/patients/{patient_id}/scans", response_model=ScansPublic)
+def list_scans(patient_id: uuid.UUID, user: Reader, db: SessionDep, page: PageDep) -> ScansPublic:
+    rows, count = scans.list_scans(db, patient_id, offset=page.offset, limit=page.limit)
+    return ScansPublic(data=[ScanPublic.model_validate(s) for s in rows], count=count)
+
+
+@router.get("/scans/{scan_id}", response_model=ScanPublic)
+def get_scan(scan_id: uuid.UUID, user: Reader, db: SessionDep) -> ScanPublic:
+    return ScanPublic.model_validate(scans.get_scan(db, scan_id))
+
+
+@router.post("/scans/{scan_id}/abort", response_model=ScanPublic, status_code=202)
+def abort_scan(
+    scan_id: uuid.UUID, user: ClinicalUser, db: SessionDep, context: ContextDep, body: ScanAbort | None = None
+) -> ScanPublic:
+    """Abort now: the robot stops and retracts; anyone clinical watching may abort."""
+    scan = context.scans.abort(db, user, scan_id, reason="" if body is None else body.reason)
+    return ScanPublic.model_validate(scan)
+
+
+@router.get("/scans/{scan_id}/dicom", response_class=Response, responses={200: {"content": {"application/dicom": {}}}})
+def scan_dicom(scan_id: uuid.UUID, user: ClinicalUser, db: SessionDep, context: ContextDep) -> Response:
+    """The scan's frames as one DICOM file (US Multi-frame Image Storage, pseudonym only)."""
+    data = dicom.scan_dicom(db, context.blobs, scan_id, scratch_dir=context.settings.data_dir / "exports")
+    return Response(
+        data,
+        media_type="application/dicom",
+        headers={"Content-Disposition": f'attachment; filename="scan-{scan_id}.dcm"'},
+    )
+
+
+@router.get("/scans/{scan_id}/trace", response_model=ScanTrace)
+def scan_trace(
+    scan_id: uuid.UUID,
+    user: Reader,
+    db: SessionDep,
+    context: ContextDep,
+    points: Annotated[int, Query(ge=10, le=2000, description="Samples per curve.")] = 600,
+) -> ScanTrace:
+    """Measured and target force since contact, beside the validation demonstrations (409 before a recording)."""
+    scan = scans.get_scan(db, scan_id)
+    body = traces.scan_trace(db, context.blobs, scan, points=points, scratch_dir=context.settings.data_dir / "exports")
+    return ScanTrace.model_validate(body)
+
+
+@router.get("/scans/{scan_id}/strip", response_model=ScanStrip)
+def scan_strip(
+    scan_id: uuid.UUID,
+    user: ClinicalUser,
+    db: SessionDep,
+    context: ContextDep,
+    count: Annotated[int, Query(ge=1, le=24, description="Frames in the strip.")] = 6,
+) -> ScanStrip:
+    """Ultrasound frames spread over the scan beside the demonstration's at the same time since contact (images:
+    clinical roles, as the DICOM export)."""
+    scan = scans.get_scan(db, scan_id)
+    body = traces.scan_strip(db, context.blobs, scan, count=count, scratch_dir=context.settings.data_dir / "exports")
+    return ScanStrip.model_validate(body)

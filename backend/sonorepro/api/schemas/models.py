@@ -1,0 +1,76 @@
+from __future__ import annotations
+
+import uuid
+from datetime import datetime
+from typing import Any
+
+from pydantic import BaseModel, Field
+
+from sonorepro.api.schemas.common import ForceCurve, InputModel, PublicModel
+from sonorepro.store.models import JobStatus, ModelStatus
+
+
+class ModelCreate(InputModel):
+    """``{}`` trains on all the patient's approved demonstrations."""
+
+    demonstration_ids: list[uuid.UUID] | None = Field(default=None, min_length=1)
+    source_patient_ids: list[uuid.UUID] | None = Field(
+        default=None, min_length=1, description="Train on these patients' approved demonstrations (inter-subject)."
+    )
+    input_kind: str | None = Field(default=None, max_length=32, description="KMP input; default: the library's.")
+    random_state: int = 0
+
+
+class ModelPublic(PublicModel):
+    id: uuid.UUID
+    patient_id: uuid.UUID
+    status: ModelStatus
+    inter_subject: bool
+    hyperparameters: dict[str, Any]
+    metrics: dict[str, Any]
+    artefact_sha256: str | None
+    error: str | None
+    job_id: uuid.UUID | None
+    created_at: datetime
+    finished_at: datetime | None
+    demonstration_ids: list[uuid.UUID]
+
+
+class ModelsPublic(PublicModel):
+    data: list[ModelPublic]
+    count: int
+
+
+class JobPublic(PublicModel):
+    id: uuid.UUID
+    kind: str
+    status: JobStatus
+    progress: float
+    message: str
+    error: str | None
+    attempts: int
+    max_attempts: int
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class ProfilePause(BaseModel):
+    start_s: float
+    end_s: float
+    at_mm: float
+    peak_force_n: float
+
+
+class ModelProfile(BaseModel):
+    """The force (mean and std, N) a scan with these options is asked for, against time since contact (s)."""
+
+    t_s: list[float]
+    mean_n: list[float]
+    std_n: list[float]
+    arclength_m: list[float]
+    pauses: list[ProfilePause]
+    cap_n: float | None
+    compression_scale: float
+    cv_rmse_n: float | None
+    demonstrations: list[ForceCurve]

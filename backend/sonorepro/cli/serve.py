@@ -1,0 +1,27 @@
+"""``sonorepro serve``: run the clinical server."""
+
+from __future__ import annotations
+
+import argparse
+
+from sonorepro.cli._server_options import add_common, settings_from
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("serve", help="run the clinical server (REST API, telemetry, browser UI)")
+    add_common(parser)
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8000)
+    parser.add_argument("--hardware", choices=["sim", "real"], help="robot hardware (default: $SONOREPRO_HARDWARE)")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from sonorepro.api.app import create_app
+
+    settings = settings_from(args, hardware=args.hardware)
+    # One process: the robot and its control loop live in it (workers=1 is the only safe value).
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, workers=1, log_level="info")
+    return 0

@@ -1,0 +1,102 @@
+"""The running server's parts, built once from settings: database, blobs, jobs, scans, live recordings, login
+throttle."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session, sessionmaker
+
+from sonorepro.jobs.builtin import BUILTIN_KINDS
+from sonorepro.jobs.core import JobKind, JobRuntime
+from sonorepro.jobs.queue import JobQueue
+from sonorepro.services.auth import LoginThrottle, configure_password_hashing
+from sonorepro.services.models import TRAIN_JOB, TRAIN_KIND
+from sonorepro.services.recordings import RecordingManager
+from sonorepro.services.robots import RobotReservations
+from sonorepro.services.scans import ScanExecutor, ScanManager
+from sonorepro.settings import Settings
+from sonorepro.store.blobs import BlobStore
+from sonorepro.store.engine import make_engine, make_session_factory
+from sonorepro.store.migrate import upgrade
+
+#: What rq work horses run (sonorepro.services.worker_entry.perform; a string: that module imports this one).
+RQ_TASK = "sonorepro.services.worker_entry.perform"
+
+
+def job_kinds() -> dict[str, JobKind]:
+    """Every job kind the server and its workers run."""
+    return {**BUILTIN_KINDS, TRAIN_JOB: TRAIN_KIND}
+
+
+def job_runtime(settings: Settings, *, engine: Engine | None = None) -> JobRuntime:
+    """What a worker needs; opens its own engine unless given one."""
+    engine = engine or make_engine(settings.resolved_database_url)
+    return JobRuntime(
+        settings=settings,
+        sessions=make_session_factory(engine),
+        blobs=BlobStore(settings.blob_dir),
+        kinds=job_kinds(),
+    )
+
+
+@dataclass
+class ServerContext:
+    """One per server process."""
+
+    settings: Settings
+    engine: Engine
+    sessions: sessionmaker[Session]
+    blobs: BlobStore
+    queue: JobQueue
+    scans: ScanManager
+    recordings: RecordingManager
+    throttle: LoginThrottle
+    signing_key: bytes
+
+    def start(self) -> None:
+        """Recover what a previous run left, then start the workers."""
+        self.blobs.clear_temporary()
+        self.scans.recover_interrupted()
+        self.recordings.recover_interrupted()
+        self.queue.start()
+
+    def stop(self) -> None:
+        self.recordings.shutdown()
+        self.scans.shutdown()
+        self.queue.stop()
+        self.engine.dispose()
+
+
+def build_context(
+    settings: Settings,
+    *,
+    engine: Engine | None = None,
+    scan_executor: ScanExecutor | None = None,
+    run_embedded_worker: bool = True,
+    migrate: bool = True,
+) -> ServerContext:
+    """Open the database (migrated to head), the blob store and the job queue described by ``settings``."""
+    settings.ensure_data_dir()
+    configure_password_hashing(
+        time_cost=settings.password_time_cost,
+        memory_kib=settings.password_memory_kib,
+        parallelism=settings.password_parallelism,
+    )
+    engine = engine or make_engine(settings.resolved_database_url)
+    if migrate:
+        upgrade(engine)
+    runtime = job_runtime(settings, engine=engine)
+    robots_held = RobotReservations()  # one scan or one live recording per robot
+    return ServerContext(
+        settings=settings,
+        engine=engine,
+        sessions=runtime.sessions,
+        blobs=runtime.blobs,
+        queue=JobQueue(runtime, rq_task=RQ_TASK, run_embedded_worker=run_embedded_worker),
+        scans=ScanManager(settings, runtime.sessions, runtime.blobs, executor=scan_executor, robots_held=robots_held),
+        recordings=RecordingManager(settings, runtime.sessions, runtime.blobs, robots_held),
+        throttle=LoginThrottle(settings.login_max_failures, settings.login_window_s),
+        signing_key=settings.signing_key(),
+    )

@@ -1,0 +1,248 @@
+"""Demonstrations: upload checks (type, size, parse), storage, review (approve with a signature, or reject).
+
+An upload is streamed to a temporary file (refused past the size limit), its type checked by name and content,
+and parsed by the learning library exactly as training will read it. Only a file that parses is put in the blob
+store, and the row and its audit entry commit together; if anything fails, a blob this upload added is removed,
+so nothing is half-stored.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import tempfile
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from sonorepro.services import audit
+from sonorepro.services.auth import confirm_password
+from sonorepro.services.errors import (
+    ConflictError,
+    InvalidInputError,
+    NotFoundError,
+    PayloadTooLargeError,
+    UnavailableError,
+    UnsupportedTypeError,
+)
+from sonorepro.services.patients import get_patient
+from sonorepro.services.sessions import current_session, get_session
+from sonorepro.store.blobs import BlobStore
+from sonorepro.store.models import Demonstration, DemonstrationStatus, User
+from sonorepro.store.types import utcnow
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+COLECT_HEADER = b"timestamp,pos_x,pos_y,pos_z,quat_x,quat_y,quat_z,quat_w,force_x,force_y,force_z"
+#: What an approval signature means; recorded verbatim in the audit trail.
+APPROVAL_MEANING = "I reviewed this demonstration and approve it as a reference scan for training this patient's model"
+
+
+@dataclass(frozen=True)
+class Upload:
+    """An uploaded file as the API received it."""
+
+    filename: str
+    content_type: str | None
+    stream: BinaryIO
+
+
+def sniff_format(filename: str, head: bytes) -> str:
+    """``"mcap"`` or ``"csv"`` from the file name and its first bytes; raises :class:`UnsupportedTypeError`."""
+    suffix = Path(filename).suffix.lower()
+    if suffix == ".mcap":
+        if not head.startswith(MCAP_MAGIC):
+            raise UnsupportedTypeError("the file is named .mcap but is not an MCAP file", field="file")
+        return "mcap"
+    if suffix == ".csv":
+        if not head.lstrip(b"\xef\xbb\xbf").startswith(COLECT_HEADER):
+            raise UnsupportedTypeError(
+                f"a .csv upload must be a CoLeCT recording whose header starts with '{COLECT_HEADER.decode()}'",
+                field="file",
+            )
+        return "csv"
+    raise UnsupportedTypeError(
+        f"unsupported file {filename!r}: upload a sonorepro recording (.mcap) or a CoLeCT CSV (.csv)", field="file"
+    )
+
+
+def _quality(demo: Any) -> dict[str, Any]:
+    """The summary a reviewer looks at before approving: duration, samples, force levels, tracking, images."""
+    t_s = np.asarray(demo.t_s, dtype=float)
+    force = np.asarray(demo.force, dtype=float)
+    image_t_s = getattr(demo, "image_t_s", None)
+    return {
+        "duration_s": float(t_s[-1] - t_s[0]) if t_s.size > 1 else 0.0,
+        "samples": int(t_s.size),
+        "tracked_poses": int(np.size(getattr(demo, "pose_t_s", []))),
+        "mean_force_n": float(np.mean(force)) if force.size else 0.0,
+        "max_force_n": float(np.max(force)) if force.size else 0.0,
+        "image_frames": 0 if image_t_s is None else int(np.size(image_t_s)),
+    }
+
+
+def _parse(path: Path) -> Any:
+    try:
+        from sonorepro.learning import load_demonstration
+    except ImportError as error:  # the learning library is part of the product; its absence is a broken install
+        raise UnavailableError(f"the learning library is not installed ({error}); reinstall sonorepro") from error
+    try:
+        return load_demonstration(path)
+    except ValueError as error:  # DemonstrationError, RecordingError: bad content, message says what to fix
+        raise InvalidInputError(f"the file could not be read as a demonstration: {error}", field="file") from error
+
+
+def _source(file_format: str, demo: Any) -> str:
+    metadata = getattr(demo, "metadata", None) or {}
+    return str(metadata.get("source") or ("colect" if file_format == "csv" else "hardware"))[:32]
+
+
+def upload_demonstration(
+    db: Session,
+    blobs: BlobStore,
+    actor: User,
+    patient_id: uuid.UUID,
+    upload: Upload,
+    *,
+    max_bytes: int,
+    scratch_dir: Path,
+    session_id: uuid.UUID | None = None,
+) -> Demonstration:
+    """Check, parse and store an uploaded recording as a new demonstration (status ``recorded``)."""
+    patient = get_patient(db, patient_id)
+    session = get_session(db, session_id) if session_id is not None else current_session(db, actor, patient.id)
+    if session.patient_id != patient.id:
+        raise InvalidInputError("this exam session belongs to another patient", field="session_id")
+    if session.closed_at is not None:
+        raise ConflictError("this exam session is closed; open a new one", field="session_id")
+    head = upload.stream.read(len(COLECT_HEADER) + 3)
+    file_format = sniff_format(upload.filename, head)
+    scratch_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=scratch_dir) as tmp:
+        path = Path(tmp) / f"upload.{file_format}"
+        size = _spool(upload.stream, head, path, max_bytes)
+        demo = _parse(path)
+        source = _source(file_format, demo)
+        sha = _sha_of(path)
+        if db.scalar(
+            select(Demonstration.id).where(Demonstration.patient_id == patient.id, Demonstration.blob_sha256 == sha)
+        ):
+            raise ConflictError("this recording was already uploaded for this patient", field="file")
+        was_stored = blobs.exists(sha)
+        blobs.put_file(path)
+    try:
+        record = Demonstration(
+            patient_id=patient.id,
+            session_id=session.id,
+            blob_sha256=sha,
+            filename=Path(upload.filename).name[:255],
+            file_format=file_format,
+            source=source,
+            size_bytes=size,
+            quality=_quality(demo),
+            created_by_id=actor.id,
+        )
+        db.add(record)
+        db.flush()
+        audit.record(
+            db,
+            actor,
+            "demonstration.upload",
+            "demonstration",
+            record.id,
+            new={"patient": patient.code, "sha256": sha, "format": file_format, "source": source, "bytes": size},
+        )
+        db.commit()
+    except BaseException:
+        db.rollback()
+        if not was_stored:
+            blobs.delete(sha)
+        raise
+    return record
+
+
+def _spool(stream: BinaryIO, head: bytes, path: Path, max_bytes: int) -> int:
+    size = len(head)
+    with path.open("wb") as out:
+        out.write(head)
+        while chunk := stream.read(1024 * 1024):
+            size += len(chunk)
+            if size > max_bytes:
+                raise PayloadTooLargeError(
+                    f"the upload exceeds the limit of {max_bytes} bytes; split the recording or ask an admin to "
+                    "raise SONOREPRO_MAX_UPLOAD_BYTES",
+                    field="file",
+                )
+            out.write(chunk)
+    if size == 0:
+        raise InvalidInputError("the uploaded file is empty", field="file")
+    return size
+
+
+def _sha_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        while chunk := handle.read(1024 * 1024):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def get_demonstration(db: Session, demonstration_id: uuid.UUID) -> Demonstration:
+    demo = db.get(Demonstration, demonstration_id)
+    if demo is None:
+        raise NotFoundError(f"no demonstration {demonstration_id}")
+    return demo
+
+
+def list_demonstrations(
+    db: Session, patient_id: uuid.UUID, *, offset: int, limit: int, status: str | None = None
+) -> tuple[list[Demonstration], int]:
+    get_patient(db, patient_id)
+    query = select(Demonstration).where(Demonstration.patient_id == patient_id)
+    if status is not None:
+        query = query.where(Demonstration.status == status)
+    count = db.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = db.scalars(query.order_by(Demonstration.created_at).offset(offset).limit(limit))
+    return list(rows), count
+
+
+def approve(db: Session, actor: User, demonstration_id: uuid.UUID, password: str) -> Demonstration:
+    """Approve a recorded demonstration; the password is asked again and the signature's meaning audited."""
+    demo = get_demonstration(db, demonstration_id)
+    confirm_password(actor, password)
+    if demo.status != DemonstrationStatus.RECORDED.value:
+        raise ConflictError(f"only a recorded demonstration can be approved; this one is {demo.status}")
+    return _review(db, actor, demo, DemonstrationStatus.APPROVED, APPROVAL_MEANING)
+
+
+def reject(db: Session, actor: User, demonstration_id: uuid.UUID, reason: str) -> Demonstration:
+    """Reject a recorded demonstration with a reason (it is never used for training)."""
+    demo = get_demonstration(db, demonstration_id)
+    if not reason.strip():
+        raise InvalidInputError("say why the demonstration is rejected", field="reason")
+    if demo.status != DemonstrationStatus.RECORDED.value:
+        raise ConflictError(f"only a recorded demonstration can be rejected; this one is {demo.status}")
+    return _review(db, actor, demo, DemonstrationStatus.REJECTED, reason.strip())
+
+
+def _review(db: Session, actor: User, demo: Demonstration, status: DemonstrationStatus, reason: str) -> Demonstration:
+    old = demo.status
+    demo.status = status.value
+    demo.reviewed_by_id = actor.id
+    demo.reviewed_at = utcnow()
+    demo.review_reason = reason
+    audit.record(
+        db,
+        actor,
+        f"demonstration.{status.value}",
+        "demonstration",
+        demo.id,
+        old={"status": old},
+        new={"status": status.value},
+        reason=reason,
+    )
+    db.commit()
+    return demo

@@ -1,0 +1,408 @@
+"""Live recording sessions: a demonstration captured while the sonographer scans, watched live, then kept or
+discarded.
+
+On the ``sim`` robot the simulated sonographer (``sonorepro.hardware.simulator.sonographer.perform_take``)
+performs the take in a :class:`~sonorepro.hardware.simulator.world.SimWorld` of the chosen scenario, streaming
+every sensor into a ``sonorepro.recording.RecordingWriter``. The writer handed to the take is a tee: it also
+sends force, tracking and thinned ultrasound frames to the session's :class:`TelemetryHub`, and it is where a
+stop takes effect (the take drains its sensors every 20 ms of simulated time; the next drain after a stop
+request ends the take, and the file is closed properly).
+
+A robot holds one scan or one recording at a time (:class:`~sonorepro.services.robots.RobotReservations`,
+shared with the scan manager). Keeping a stopped recording stores it exactly like an upload
+(``sonorepro.services.demonstrations.upload_demonstration``: parse check, blob, audit); its working file lives
+in ``data_dir/recordings/rec-<id>/`` until kept or discarded.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import threading
+import uuid
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from sonorepro.services import audit
+from sonorepro.services.demonstrations import Upload, upload_demonstration
+from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError, UnavailableError
+from sonorepro.services.patients import get_patient
+from sonorepro.services.robots import RobotReservations
+from sonorepro.services.scans import ACTIVE as SCAN_ACTIVE
+from sonorepro.services.telemetry import TelemetryHub
+from sonorepro.settings import Settings
+from sonorepro.store.blobs import BlobStore
+from sonorepro.store.models import Demonstration, RecordingSession, RecordingStatus, Scan, User
+from sonorepro.store.types import utcnow
+
+log = logging.getLogger(__name__)
+SCENARIOS = ("standard", "compression", "forearm")
+#: The simulated patient each scenario scans (the forearm scenario needs the forearm preset).
+SCENARIO_PATIENT = {"standard": "phantom-b", "compression": "phantom-b", "forearm": "forearm"}
+#: Contact force (N, +pressing) above which the probe counts as touching the patient (the learning default).
+CONTACT_N = 1.0
+#: How long ``stop`` waits for the take to close its file (s); the simulated take stops within one drain.
+STOP_WAIT_S = 30.0
+
+
+class _StopRequested(Exception):  # noqa: N818 (a signal, not an error)
+    """Raised inside the take's writer when a stop was requested: ends ``perform_take`` at its next drain."""
+
+
+class _LiveTake:
+    """The ``RecordingWriter`` the take writes to: records everything, shows it live, and carries the stop."""
+
+    def __init__(self, writer: Any, hub: TelemetryHub, stop: threading.Event) -> None:
+        self._writer = writer
+        self._hub = hub
+        self._stop = stop
+        self._first_ns: int | None = None
+        self._tracking_valid = False
+        self.last_ns = 0
+
+    def _seen(self, t_ns: int) -> None:
+        if self._first_ns is None:
+            self._first_ns = t_ns
+        self.last_ns = max(self.last_ns, t_ns)
+
+    def write_wrench(self, t_ns: int, force: ArrayLike, torque: ArrayLike, frame: str) -> None:
+        if self._stop.is_set():
+            raise _StopRequested
+        self._writer.write_wrench(t_ns, force, torque, frame)
+        self._seen(t_ns)
+        # Sensor frame, reaction convention (contracts): pressing is negative z.
+        contact_force = -float(np.asarray(force, dtype=float)[2])
+        assert self._first_ns is not None
+        self._hub.publish_state(
+            {
+                "t_ns": t_ns,
+                "force_n": contact_force,
+                "contact": contact_force > CONTACT_N,
+                "tracking_valid": self._tracking_valid,
+                "elapsed_s": (t_ns - self._first_ns) / 1e9,
+            }
+        )
+
+    def write_pose(self, t_ns: int, position: ArrayLike, orientation_wxyz: ArrayLike, valid: bool) -> None:
+        self._writer.write_pose(t_ns, position, orientation_wxyz, valid)
+        self._seen(t_ns)
+        self._tracking_valid = bool(valid)
+
+    def write_image(self, t_ns: int, image: NDArray[np.uint8], mm_per_pixel: tuple[float, float]) -> None:
+        self._writer.write_image(t_ns, image, mm_per_pixel)
+        self._seen(t_ns)
+        self._hub.publish_image(t_ns / 1e9, image, mm_per_pixel)
+
+    def write_event(self, t_ns: int, kind: str, data: Mapping[str, Any]) -> None:
+        self._writer.write_event(t_ns, kind, data)
+
+
+def recording_quality(path: Path, force_limit_n: float) -> dict[str, Any]:
+    """What a reviewer checks before keeping a take, from the closed file: contact, force within the site's
+    limit, tracked fraction, mean (in contact) and peak contact force (N), duration (s) and frame count."""
+    from sonorepro.recording import read_recording
+
+    recording = read_recording(path)
+    force = -np.asarray(recording.wrench.force, dtype=float).reshape(-1, 3)[:, 2]
+    touching = force > CONTACT_N
+    valid = np.asarray(recording.pose.valid, dtype=bool)
+    peak = float(force.max()) if force.size else 0.0
+    return {
+        "contact": bool(touching.any()),
+        "force_in_range": bool(touching.any() and peak <= force_limit_n),
+        "tracking_valid_fraction": float(valid.mean()) if valid.size else 0.0,
+        "mean_force_n": float(force[touching].mean()) if touching.any() else 0.0,
+        "peak_force_n": peak,
+        "duration_s": float(recording.duration_s),
+        "frames": len(recording.images),
+    }
+
+
+@dataclass
+class _Live:
+    thread: threading.Thread
+    stop: threading.Event
+    hub: TelemetryHub
+
+
+class RecordingManager:
+    """Starts, stops, keeps and discards live recordings in this process."""
+
+    def __init__(
+        self, settings: Settings, sessions: sessionmaker[Session], blobs: BlobStore, robots_held: RobotReservations
+    ) -> None:
+        self.settings = settings
+        self.sessions = sessions
+        self.blobs = blobs
+        self.robots_held = robots_held
+        self._live: dict[uuid.UUID, _Live] = {}
+        self._lock = threading.Lock()
+
+    def _file(self, recording_id: uuid.UUID) -> Path:
+        return self.settings.recordings_dir / f"rec-{recording_id}" / "take.mcap"
+
+    def start(
+        self,
+        db: Session,
+        actor: User,
+        patient_id: uuid.UUID,
+        robot: str,
+        scenario: str,
+        *,
+        seed: int = 0,
+    ) -> RecordingSession:
+        """Start capturing on ``robot``; 409 while a scan or another recording holds it."""
+        patient = get_patient(db, patient_id)
+        if scenario not in SCENARIOS:
+            raise InvalidInputError(f"unknown scenario {scenario!r}; choose {', '.join(SCENARIOS)}", field="scenario")
+        if robot != "sim":
+            raise UnavailableError(
+                f"live recording on {robot!r} is not wired in this server; record with the CoLeCT probe and upload "
+                "the file, or use robot 'sim'"
+            )
+        recording_id = uuid.uuid4()
+        holder = f"recording {recording_id}"
+        self.robots_held.claim(robot, holder)
+        try:
+            busy = db.scalar(select(Scan.id).where(Scan.robot == robot, Scan.status.in_(SCAN_ACTIVE)).limit(1))
+            if busy is not None:
+                raise ConflictError(f"robot {robot!r} is busy with scan {busy}", field="robot")
+            row = RecordingSession(
+                id=recording_id, patient_id=patient.id, robot=robot, scenario=scenario, created_by_id=actor.id
+            )
+            db.add(row)
+            db.flush()
+            audit.record(
+                db,
+                actor,
+                "recording.start",
+                "recording",
+                row.id,
+                new={"patient": patient.code, "robot": robot, "scenario": scenario, "seed": seed},
+            )
+            db.commit()
+        except BaseException:
+            db.rollback()
+            self.robots_held.release(robot, holder)
+            raise
+        stop = threading.Event()
+        hub = TelemetryHub(image_hz=self.settings.telemetry_image_hz)
+        thread = threading.Thread(
+            target=self._run,
+            args=(recording_id, patient.code, scenario, seed, stop, hub),
+            name=f"recording-{recording_id}",
+            daemon=True,
+        )
+        with self._lock:
+            self._live[recording_id] = _Live(thread=thread, stop=stop, hub=hub)
+        hub.publish_status(RecordingStatus.RUNNING.value)
+        thread.start()
+        return row
+
+    def _run(
+        self, recording_id: uuid.UUID, patient_code: str, scenario: str, seed: int, stop: threading.Event, hub: Any
+    ) -> None:
+        path = self._file(recording_id)
+        status, error, quality = RecordingStatus.STOPPED.value, None, None
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._take(recording_id, path, patient_code, scenario, seed, stop, hub)
+            quality = recording_quality(path, self.settings.force_limit_n)
+        except Exception as failure:  # the session ends failed with the reason; nothing half-kept
+            log.exception("recording %s failed", recording_id)
+            status, error = RecordingStatus.FAILED.value, f"{type(failure).__name__}: {failure}"
+            shutil.rmtree(path.parent, ignore_errors=True)
+        with self.sessions() as db:
+            row = db.get(RecordingSession, recording_id)
+            if row is not None:
+                row.status, row.error, row.quality, row.stopped_at = status, error, quality, utcnow()
+                audit.record(
+                    db,
+                    None,
+                    f"recording.{status}",
+                    "recording",
+                    recording_id,
+                    old={"status": RecordingStatus.RUNNING.value},
+                    new={"status": status, "error": error, "quality": quality},
+                )
+                db.commit()
+        # Freed only once the row says it ended, so the robot is never shown free while a take is recorded.
+        self.robots_held.release("sim", f"recording {recording_id}")
+        hub.publish_status(status, error or "")
+        with self._lock:
+            self._live.pop(recording_id, None)
+
+    def _take(
+        self,
+        recording_id: uuid.UUID,
+        path: Path,
+        patient_code: str,
+        scenario: str,
+        seed: int,
+        stop: threading.Event,
+        hub: TelemetryHub,
+    ) -> None:
+        from sonorepro.hardware.simulator import patient_preset
+        from sonorepro.hardware.simulator.sonographer import ground_truth, outcome, perform_take, plan_take
+        from sonorepro.hardware.simulator.world import SimWorld
+        from sonorepro.recording import RecordingWriter
+
+        patient = patient_preset(SCENARIO_PATIENT[scenario])
+        plan = plan_take(scenario, patient, np.random.default_rng(seed))
+        world = SimWorld(patient, seed=seed, realtime=self.settings.sim_realtime)
+        metadata = {
+            "kind": "demonstration",
+            "patient": patient_code,
+            "scenario": scenario,
+            "source": "sim",
+            "wrench_frame": "sensor",
+            "force_sign": "reaction",
+            "recording_id": str(recording_id),
+            "sim_seed": str(seed),
+            "sim_ground_truth": json.dumps(ground_truth(patient, plan, patient_seed=seed)),
+        }
+        with RecordingWriter(path, metadata) as writer:
+            take = _LiveTake(writer, hub, stop)
+            try:
+                result = perform_take(world, plan, take)  # type: ignore[arg-type]
+            except _StopRequested:
+                # After every sample written so far: event times must not go backwards in the file.
+                writer.write_event(max(world.now_ns(), take.last_ns + 1), "stopped", {"by": "user"})
+            else:
+                writer.write_event(max(world.now_ns(), take.last_ns + 1), "sim_outcome", outcome(result))
+
+    def stop(self, db: Session, actor: User, recording_id: uuid.UUID) -> RecordingSession:
+        """End the take now and wait until its file is closed; the answer carries its quality."""
+        row = get_recording(db, recording_id)
+        with self._lock:
+            live = self._live.get(recording_id)
+        if row.status == RecordingStatus.STOPPED.value and live is None:
+            return row  # it ended by itself (the take was complete) before the stop arrived
+        if row.status != RecordingStatus.RUNNING.value or live is None:
+            raise ConflictError(f"recording {recording_id} is {row.status}; only a running recording can be stopped")
+        live.stop.set()
+        audit.record(db, actor, "recording.stop", "recording", row.id, old={"status": row.status}, new={"stop": True})
+        db.commit()
+        live.thread.join(STOP_WAIT_S)
+        if live.thread.is_alive():
+            raise UnavailableError(f"recording {recording_id} did not stop within {STOP_WAIT_S:.0f} s; ask again")
+        db.refresh(row)
+        return row
+
+    def keep(self, db: Session, actor: User, recording_id: uuid.UUID) -> Demonstration:
+        """Store a stopped recording as a demonstration, exactly as an upload of its file would be."""
+        row = self._stopped(db, recording_id, "kept")
+        path = self._file(recording_id)
+        with path.open("rb") as stream:
+            demo = upload_demonstration(
+                db,
+                self.blobs,
+                actor,
+                row.patient_id,
+                Upload(
+                    filename=f"recording-{recording_id}.mcap", content_type="application/octet-stream", stream=stream
+                ),
+                max_bytes=self.settings.max_upload_bytes,
+                scratch_dir=self.settings.data_dir / "uploads",
+            )
+        row.status, row.demonstration_id = RecordingStatus.KEPT.value, demo.id
+        audit.record(
+            db,
+            actor,
+            "recording.keep",
+            "recording",
+            row.id,
+            old={"status": RecordingStatus.STOPPED.value},
+            new={"status": row.status, "demonstration": str(demo.id)},
+        )
+        db.commit()
+        shutil.rmtree(path.parent, ignore_errors=True)
+        return demo
+
+    def discard(self, db: Session, actor: User, recording_id: uuid.UUID, reason: str = "") -> RecordingSession:
+        """Delete a stopped recording's file; the session row stays (audited) as ``discarded``."""
+        row = self._stopped(db, recording_id, "discarded")
+        row.status = RecordingStatus.DISCARDED.value
+        audit.record(
+            db,
+            actor,
+            "recording.discard",
+            "recording",
+            row.id,
+            old={"status": RecordingStatus.STOPPED.value},
+            new={"status": row.status},
+            reason=reason,
+        )
+        db.commit()
+        shutil.rmtree(self._file(recording_id).parent, ignore_errors=True)
+        return row
+
+    def _stopped(self, db: Session, recording_id: uuid.UUID, verb: str) -> RecordingSession:
+        row = get_recording(db, recording_id)
+        if row.status != RecordingStatus.STOPPED.value:
+            raise ConflictError(f"recording {recording_id} is {row.status}; only a stopped recording can be {verb}")
+        if not self._file(recording_id).is_file():
+            raise ConflictError(f"the file of recording {recording_id} is gone (server data folder); discard it")
+        return row
+
+    def hub(self, recording_id: uuid.UUID) -> TelemetryHub | None:
+        with self._lock:
+            live = self._live.get(recording_id)
+        return None if live is None else live.hub
+
+    def shutdown(self, timeout_s: float = 10.0) -> None:
+        """Stop every running take (the server is stopping) and wait for their files to close."""
+        with self._lock:
+            live = list(self._live.values())
+        for item in live:
+            item.stop.set()
+        for item in live:
+            item.thread.join(timeout_s)
+
+    def recover_interrupted(self) -> int:
+        """At start: recordings a dead server left running become failed, their partial files deleted."""
+        with self.sessions() as db:
+            stale = db.scalars(
+                select(RecordingSession).where(RecordingSession.status == RecordingStatus.RUNNING.value)
+            ).all()
+            for row in stale:
+                row.status = RecordingStatus.FAILED.value
+                row.error = "the server stopped during this recording; record the take again"
+                row.stopped_at = utcnow()
+                audit.record(
+                    db,
+                    None,
+                    "recording.failed",
+                    "recording",
+                    row.id,
+                    old={"status": RecordingStatus.RUNNING.value},
+                    new={"status": row.status, "error": row.error},
+                )
+                shutil.rmtree(self._file(row.id).parent, ignore_errors=True)
+            db.commit()
+            return len(stale)
+
+
+def get_recording(db: Session, recording_id: uuid.UUID) -> RecordingSession:
+    row = db.get(RecordingSession, recording_id)
+    if row is None:
+        raise NotFoundError(f"no recording {recording_id}")
+    return row
+
+
+def list_recordings(
+    db: Session, patient_id: uuid.UUID, *, offset: int, limit: int
+) -> tuple[list[RecordingSession], int]:
+    get_patient(db, patient_id)
+    where = RecordingSession.patient_id == patient_id
+    count = db.scalar(select(func.count()).select_from(RecordingSession).where(where)) or 0
+    query = select(RecordingSession).where(where).order_by(RecordingSession.created_at.desc())
+    return list(db.scalars(query.offset(offset).limit(limit))), count

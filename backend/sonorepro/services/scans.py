@@ -1,0 +1,395 @@
+"""Follow-up scans: one scan per robot at a time, run in a thread of the server (which owns the robot), abortable
+at any moment, streaming telemetry, and recorded with its metrics when it ends.
+
+Scans do not go through the job queue: the process that holds the robot connection must run the control loop,
+and an abort must reach that loop within one control tick. The abort is a ``threading.Event`` the loop checks
+every tick (2 ms at 500 Hz); :meth:`ScanManager.abort` sets it before touching the database.
+
+A scan left ``scheduled`` or ``running`` by a server that died is marked failed at the next start, with the
+recording it left recovered and attached (:meth:`ScanManager.recover_interrupted`).
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+import threading
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from sonorepro.services import audit
+from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError
+from sonorepro.services.jsonable import plain_json
+from sonorepro.services.patients import get_patient
+from sonorepro.services.profile import Shaping, check_shaping
+from sonorepro.services.robots import RobotReservations
+from sonorepro.services.telemetry import TelemetryHub
+from sonorepro.settings import Settings
+from sonorepro.store.blobs import BlobStore
+from sonorepro.store.models import (
+    DemonstrationStatus,
+    ModelStatus,
+    RecordingSession,
+    RecordingStatus,
+    Scan,
+    ScanStatus,
+    TrainedModel,
+    User,
+)
+from sonorepro.store.types import utcnow
+
+log = logging.getLogger(__name__)
+ACTIVE = (ScanStatus.SCHEDULED.value, ScanStatus.RUNNING.value)
+
+
+@dataclass(frozen=True)
+class ScanOptions:
+    """What the clinician chooses besides the model: the force controller, a force cap (N, None: the safety cap)
+    and compression scale applied to the model (``sonorepro.services.profile.shape_model``), and on ``sim`` the
+    simulated patient."""
+
+    controller: str = "kmp"
+    sim_patient: str = "phantom-b"
+    sim_thrombus: str | None = None
+    seed: int = 0
+    cap_n: float | None = None
+    compression_scale: float = 1.0
+
+    @property
+    def shaping(self) -> Shaping:
+        return Shaping(cap_n=self.cap_n, compression_scale=self.compression_scale)
+
+
+@dataclass(frozen=True)
+class ScanRequest:
+    """Everything an executor needs to run one scan."""
+
+    scan_id: uuid.UUID
+    robot: str
+    patient_code: str
+    model_path: Path
+    recording_path: Path
+    options: ScanOptions
+    force_limit_n: float
+    sim_realtime: bool
+    abort: threading.Event
+    hub: TelemetryHub
+
+
+@dataclass(frozen=True)
+class ScanOutcome:
+    """How a scan ended: ``status`` completed, aborted or failed; its safety events as JSON objects."""
+
+    status: str
+    safety_events: list[dict[str, Any]] = field(default_factory=list)
+    error: str | None = None
+
+
+ScanExecutor = Callable[[ScanRequest], ScanOutcome]
+
+
+@dataclass
+class _Running:
+    thread: threading.Thread
+    abort: threading.Event
+    hub: TelemetryHub
+
+
+def _default_executor(request: ScanRequest) -> ScanOutcome:
+    from sonorepro.services.scan_runtime import execute_scan
+
+    return execute_scan(request)
+
+
+class ScanManager:
+    """Starts, aborts and supervises scans in this process."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        sessions: sessionmaker[Session],
+        blobs: BlobStore,
+        *,
+        executor: ScanExecutor | None = None,
+        robots_held: RobotReservations | None = None,
+    ) -> None:
+        self.settings = settings
+        self.sessions = sessions
+        self.blobs = blobs
+        self.executor = executor or _default_executor
+        #: Shared with the live recordings: a robot runs one scan or one recording at a time.
+        self.robots_held = robots_held or RobotReservations()
+        self._running: dict[uuid.UUID, _Running] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def robots(self) -> list[str]:
+        """Robots this server can drive: the simulator always, the UR5e when the site runs real hardware."""
+        return ["sim", "ur5e"] if self.settings.hardware == "real" else ["sim"]
+
+    def start(
+        self,
+        db: Session,
+        actor: User,
+        patient_id: uuid.UUID,
+        model_id: uuid.UUID,
+        robot: str,
+        options: ScanOptions | None = None,
+    ) -> Scan:
+        """Schedule a scan and start it at once; 409 while another scan holds the robot."""
+        options = options or ScanOptions()
+        check_shaping(options.shaping, self.settings.force_limit_n)
+        patient = get_patient(db, patient_id)
+        if robot not in self.robots:
+            raise InvalidInputError(
+                f"unknown robot {robot!r}; this server drives {', '.join(self.robots)}", field="robot"
+            )
+        model = db.get(TrainedModel, model_id)
+        if model is None or model.patient_id != patient.id:
+            raise NotFoundError(f"patient {patient.code} has no model {model_id}", field="model_id")
+        if model.status != ModelStatus.READY.value or model.artefact_sha256 is None:
+            raise ConflictError(f"model {model_id} is {model.status}; wait until it is ready", field="model_id")
+        scan_id = uuid.uuid4()
+        self.robots_held.claim(robot, f"scan {scan_id}")
+        try:
+            busy = self._active_on(db, robot)
+            if busy is not None:
+                raise ConflictError(f"robot {robot!r} is busy with {busy}", field="robot")
+            scan = Scan(
+                id=scan_id,
+                patient_id=patient.id,
+                model_id=model.id,
+                robot=robot,
+                created_by_id=actor.id,
+                metrics={"options": plain_json(options)},
+            )
+            db.add(scan)
+            db.flush()
+            audit.record(
+                db,
+                actor,
+                "scan.start",
+                "scan",
+                scan.id,
+                new={"patient": patient.code, "model": str(model.id), "robot": robot, "options": plain_json(options)},
+            )
+            db.commit()
+        except BaseException:
+            db.rollback()
+            self.robots_held.release(robot, f"scan {scan_id}")
+            raise
+        request_paths = self._prepare(scan, model)
+        abort = threading.Event()
+        hub = TelemetryHub(image_hz=self.settings.telemetry_image_hz)
+        hub.progress_listener = lambda progress: self._update(scan_id, progress=progress)
+        request = ScanRequest(
+            scan_id=scan.id,
+            robot=robot,
+            patient_code=patient.code,
+            model_path=request_paths[0],
+            recording_path=request_paths[1],
+            options=options,
+            force_limit_n=self.settings.force_limit_n,
+            sim_realtime=self.settings.sim_realtime,
+            abort=abort,
+            hub=hub,
+        )
+        validation = [d.blob_sha256 for d in model.demonstrations if d.status == DemonstrationStatus.APPROVED.value]
+        formats = [d.file_format for d in model.demonstrations if d.status == DemonstrationStatus.APPROVED.value]
+        thread = threading.Thread(
+            target=self._run,
+            args=(request, list(zip(validation, formats, strict=True))),
+            name=f"scan-{scan.id}",
+            daemon=True,
+        )
+        with self._lock:
+            self._running[scan.id] = _Running(thread=thread, abort=abort, hub=hub)
+        thread.start()
+        return scan
+
+    @staticmethod
+    def _active_on(db: Session, robot: str) -> str | None:
+        """What a previous server process left active on ``robot`` (a scan or a live recording), if anything."""
+        scan = db.scalar(select(Scan.id).where(Scan.robot == robot, Scan.status.in_(ACTIVE)).limit(1))
+        if scan is not None:
+            return f"scan {scan}"
+        recording = db.scalar(
+            select(RecordingSession.id)
+            .where(RecordingSession.robot == robot, RecordingSession.status == RecordingStatus.RUNNING.value)
+            .limit(1)
+        )
+        return None if recording is None else f"recording {recording}"
+
+    def _prepare(self, scan: Scan, model: TrainedModel) -> tuple[Path, Path]:
+        work = self.settings.recordings_dir / str(scan.id)
+        work.mkdir(parents=True, exist_ok=True)
+        assert model.artefact_sha256 is not None
+        model_path = self.blobs.copy_to(model.artefact_sha256, work / "model.npz")
+        return model_path, work / "scan.mcap"
+
+    def _run(self, request: ScanRequest, validation: list[tuple[str, str]]) -> None:
+        self._update(request.scan_id, status=ScanStatus.RUNNING.value, started_at=utcnow())
+        request.hub.publish_status(ScanStatus.RUNNING.value)
+        try:
+            outcome = self.executor(request)
+        except Exception as error:  # the scan ends failed with the reason; the robot side already stopped
+            log.exception("scan %s failed", request.scan_id)
+            outcome = ScanOutcome(status=ScanStatus.FAILED.value, error=f"{type(error).__name__}: {error}")
+        try:
+            self._finish(request, outcome, validation)
+        finally:
+            with self._lock:
+                self._running.pop(request.scan_id, None)
+            self.robots_held.release(request.robot, f"scan {request.scan_id}")
+            shutil.rmtree(request.recording_path.parent, ignore_errors=True)
+
+    def _finish(self, request: ScanRequest, outcome: ScanOutcome, validation: list[tuple[str, str]]) -> None:
+        values: dict[str, Any] = {
+            "status": outcome.status,
+            "safety_events": plain_json(outcome.safety_events),
+            "error": outcome.error,
+            "finished_at": utcnow(),
+        }
+        if request.recording_path.is_file():
+            values["recording_sha256"] = self.blobs.put_file(request.recording_path)
+            try:
+                metrics = self._metrics(request.recording_path, validation)
+            except Exception as error:  # metrics are a report; a scan that ran is still recorded
+                # Expected for a scan stopped before contact: say why, without a traceback.
+                log.warning("metrics of scan %s not computed: %s", request.scan_id, error)
+                metrics = {"error": f"{type(error).__name__}: {error}"}
+            # The options the scan ran with stay beside its metrics (GET /scans/{id} "options").
+            values["metrics"] = {**metrics, "options": plain_json(request.options)}
+        if outcome.status == ScanStatus.COMPLETED.value:
+            values["progress"] = 1.0
+        self._update(request.scan_id, **values)
+        request.hub.publish_status(outcome.status, outcome.error or "")
+
+    def _metrics(self, recording: Path, validation: list[tuple[str, str]]) -> dict[str, Any]:
+        from sonorepro.metrics import scan_metrics
+
+        with tempfile.TemporaryDirectory(dir=self.settings.ensure_data_dir()) as tmp:
+            paths = [self.blobs.copy_to(sha, Path(tmp) / f"demo{i}.{fmt}") for i, (sha, fmt) in enumerate(validation)]
+            return dict(plain_json(scan_metrics(recording, paths)))
+
+    def _update(self, scan_id: uuid.UUID, **values: Any) -> None:
+        with self.sessions() as db:
+            scan = db.get(Scan, scan_id)
+            if scan is None:
+                return
+            old = {key: plain_json(getattr(scan, key)) for key in values if key in ("status",)}
+            for key, value in values.items():
+                setattr(scan, key, value)
+            if "status" in values:
+                audit.record(
+                    db,
+                    None,
+                    f"scan.{values['status']}",
+                    "scan",
+                    scan_id,
+                    old=old,
+                    new={"status": values["status"], "error": values.get("error")},
+                )
+            db.commit()
+
+    def abort(self, db: Session, actor: User, scan_id: uuid.UUID, reason: str = "") -> Scan:
+        """Abort a scan: the control loop sees it on its next tick; the scan ends ``aborted`` after retracting."""
+        with self._lock:
+            running = self._running.get(scan_id)
+        if running is not None:
+            running.abort.set()  # first, before any database work: this is what stops the robot
+        scan = get_scan(db, scan_id)
+        if scan.status not in ACTIVE:
+            raise ConflictError(f"scan {scan_id} is {scan.status}; only a scheduled or running scan can be aborted")
+        scan.aborted_by_id = actor.id
+        audit.record(
+            db,
+            actor,
+            "scan.abort",
+            "scan",
+            scan.id,
+            old={"status": scan.status},
+            new={"abort_requested": True},
+            reason=reason,
+        )
+        db.commit()
+        return scan
+
+    def hub(self, scan_id: uuid.UUID) -> TelemetryHub | None:
+        with self._lock:
+            running = self._running.get(scan_id)
+        return None if running is None else running.hub
+
+    def wait(self, scan_id: uuid.UUID, timeout_s: float | None = None) -> bool:
+        """Block until the scan's thread ends (tests, shutdown); True when it ended."""
+        with self._lock:
+            running = self._running.get(scan_id)
+        if running is None:
+            return True
+        running.thread.join(timeout_s)
+        return not running.thread.is_alive()
+
+    def shutdown(self, timeout_s: float = 10.0) -> None:
+        """Abort every running scan (the server is stopping) and wait for the robots to retract."""
+        with self._lock:
+            running = list(self._running.values())
+        for item in running:
+            item.abort.set()
+        for item in running:
+            item.thread.join(timeout_s)
+
+    def recover_interrupted(self) -> int:
+        """At start: scans a dead server left active become failed, with whatever recording they left."""
+        with self.sessions() as db:
+            stale = db.scalars(select(Scan).where(Scan.status.in_(ACTIVE))).all()
+            for scan in stale:
+                old = scan.status
+                scan.status = ScanStatus.FAILED.value
+                scan.error = "the server stopped during this scan; the robot was stopped by its own safety"
+                scan.finished_at = utcnow()
+                recording = self.settings.recordings_dir / str(scan.id) / "scan.mcap"
+                if recording.is_file():
+                    scan.recording_sha256 = self._recover(recording)
+                audit.record(
+                    db,
+                    None,
+                    "scan.failed",
+                    "scan",
+                    scan.id,
+                    old={"status": old},
+                    new={"status": scan.status, "error": scan.error},
+                )
+                shutil.rmtree(recording.parent, ignore_errors=True)
+            db.commit()
+            return len(stale)
+
+    def _recover(self, recording: Path) -> str | None:
+        try:
+            from sonorepro.recording import recover_recording
+
+            recover_recording(recording)
+        except Exception:  # an unrecoverable file is still kept as it is, for investigation
+            log.exception("recording %s could not be recovered; storing it as found", recording)
+        return self.blobs.put_file(recording)
+
+
+def get_scan(db: Session, scan_id: uuid.UUID) -> Scan:
+    scan = db.get(Scan, scan_id)
+    if scan is None:
+        raise NotFoundError(f"no scan {scan_id}")
+    return scan
+
+
+def list_scans(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[Scan], int]:
+    get_patient(db, patient_id)
+    where = Scan.patient_id == patient_id
+    count = db.scalar(select(func.count()).select_from(Scan).where(where)) or 0
+    query = select(Scan).where(where).order_by(Scan.created_at.desc()).offset(offset).limit(limit)
+    return list(db.scalars(query)), count

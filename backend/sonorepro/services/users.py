@@ -1,0 +1,99 @@
+"""User accounts: created, re-roled and deactivated by admins (never deleted: the audit trail names them)."""
+
+from __future__ import annotations
+
+import re
+import uuid
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from sonorepro.services import audit
+from sonorepro.services.auth import hash_password
+from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError
+from sonorepro.store.models import Role, User
+
+USERNAME_PATTERN = re.compile(r"^[a-z0-9][a-z0-9._-]{1,63}$")
+MIN_PASSWORD_LENGTH = 12
+
+
+def check_password_strength(password: str) -> None:
+    """Refuse passwords shorter than 12 characters (OWASP ASVS 2.1.1) or made of one repeated character."""
+    if len(password) < MIN_PASSWORD_LENGTH:
+        raise InvalidInputError(f"use a password of at least {MIN_PASSWORD_LENGTH} characters", field="password")
+    if len(set(password)) < 3:
+        raise InvalidInputError("use a password with more than two distinct characters", field="password")
+
+
+def _parse_role(role: str) -> Role:
+    try:
+        return Role(role)
+    except ValueError:
+        allowed = ", ".join(r.value for r in Role)
+        raise InvalidInputError(f"unknown role {role!r}; use one of {allowed}", field="role") from None
+
+
+def create_user(db: Session, actor: User | None, username: str, password: str, role: str) -> User:
+    """A new active user; ``actor`` None when created from the command line."""
+    if not USERNAME_PATTERN.match(username):
+        raise InvalidInputError(
+            "use 2 to 64 lowercase letters, digits, '.', '_' or '-', starting with a letter or digit",
+            field="username",
+        )
+    parsed_role = _parse_role(role)
+    check_password_strength(password)
+    if db.scalar(select(User.id).where(User.username == username)) is not None:
+        raise ConflictError(f"a user named {username!r} already exists", field="username")
+    user = User(username=username, password_hash=hash_password(password), role=parsed_role.value)
+    db.add(user)
+    db.flush()
+    audit.record(db, actor, "user.create", "user", user.id, new={"username": username, "role": parsed_role.value})
+    db.commit()
+    return user
+
+
+def get_user(db: Session, user_id: uuid.UUID) -> User:
+    user = db.get(User, user_id)
+    if user is None:
+        raise NotFoundError(f"no user {user_id}")
+    return user
+
+
+def list_users(db: Session, *, offset: int, limit: int) -> tuple[list[User], int]:
+    count = db.scalar(select(func.count()).select_from(User)) or 0
+    rows = db.scalars(select(User).order_by(User.username).offset(offset).limit(limit)).all()
+    return list(rows), count
+
+
+def update_user(
+    db: Session,
+    actor: User,
+    user_id: uuid.UUID,
+    *,
+    role: str | None = None,
+    active: bool | None = None,
+    password: str | None = None,
+) -> User:
+    """Change a user's role, active flag or password. Admins cannot demote or deactivate themselves (lock-out)."""
+    user = get_user(db, user_id)
+    old: dict[str, object] = {}
+    new: dict[str, object] = {}
+    if role is not None and role != user.role:
+        parsed = _parse_role(role)
+        if user.id == actor.id:
+            raise ConflictError("you cannot change your own role; ask another admin", field="role")
+        old["role"], new["role"] = user.role, parsed.value
+        user.role = parsed.value
+    if active is not None and active != user.active:
+        if user.id == actor.id:
+            raise ConflictError("you cannot deactivate your own account", field="active")
+        old["active"], new["active"] = user.active, active
+        user.active = active
+    if password is not None:
+        check_password_strength(password)
+        user.password_hash = hash_password(password)
+        old["password"], new["password"] = "(unchanged)", "(changed)"
+    if new:
+        audit.record(db, actor, "user.update", "user", user.id, old=old, new=new)
+        db.commit()
+    return user

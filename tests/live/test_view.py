@@ -1,0 +1,135 @@
+"""LiveView: loopback only, drops instead of queueing, draws the published state, serves several browsers."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import viser
+import websockets
+
+from sonorepro.live import LiveView, LiveViewError, ScenePlan
+from sonorepro.live.scene import ARROW_M_PER_N
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "192.168.1.10", "localhost", "::"])
+def test_refuses_any_address_but_loopback(host: str) -> None:
+    with pytest.raises(LiveViewError, match=r"127\.0\.0\.1"):
+        LiveView(host=host)
+
+
+def test_refuses_bad_rates_and_ports() -> None:
+    with pytest.raises(LiveViewError, match="scene_hz"):
+        LiveView(scene_hz=0)
+    with pytest.raises(LiveViewError, match="port"):
+        LiveView(port=70000)
+
+
+def test_plan_validation_says_what_is_wrong() -> None:
+    with pytest.raises(LiveViewError, match=r"shape \(n >= 2, 3\)"):
+        ScenePlan(np.zeros((1, 3)), 0.1)
+    with pytest.raises(LiveViewError, match="finite"):
+        ScenePlan(np.array([[0, 0, 0], [np.nan, 0, 0]]), 0.1)
+    with pytest.raises(LiveViewError, match="surface_size_m"):
+        ScenePlan(np.zeros((2, 3)), 0.1, (0.0, 0.2))
+
+
+def test_publish_keeps_only_the_newest_sample_and_counts_drops(sample: type) -> None:
+    # Not started: nothing renders, so every sample after the first replaces an undrawn one.
+    view = LiveView()
+    results = [view.publish(sample(t_ns=i * 2_000_000)) for i in range(100)]
+    assert results[0] is True
+    assert not any(results[1:])
+    stats = view.stats
+    assert (stats.states_published, stats.states_dropped, stats.states_shown) == (100, 99, 0)
+    frames = [view.publish_frame(np.full((8, 8), i, dtype=np.uint8)) for i in range(5)]
+    assert frames == [True, False, False, False, False]
+    assert view.stats.frames_dropped == 4
+
+
+def test_bad_telemetry_and_frames_are_refused(sample: type) -> None:
+    view = LiveView()
+    with pytest.raises(LiveViewError, match="joint_positions must be 6"):
+        view.publish(sample(t_ns=0, joint_positions=np.zeros(5)))
+    with pytest.raises(LiveViewError, match="tcp_position must be 3 finite"):
+        view.publish(sample(t_ns=0, tcp_position=np.array([0.0, np.inf, 0.0])))
+    with pytest.raises(LiveViewError, match="uint8"):
+        view.publish_frame(np.zeros((8, 8), dtype=np.float32))
+    with pytest.raises(LiveViewError, match="not started"):
+        _ = view.port
+
+
+def test_scene_shows_the_newest_state(live: LiveView, sample: type, wait_until: Callable[..., None]) -> None:
+    live.set_plan(ScenePlan.straight([0.40, 0.0, 0.10], [0.50, 0.0, 0.10], 0.10, n=11))
+    shown = live.stats.states_shown
+    position = np.array([0.47, 0.01, 0.098])
+    live.publish(sample(t_ns=1_000_000_000, contact_force_n=20.0, progress=0.7, tcp_position=position))
+    wait_until(lambda: live.stats.states_shown > shown)
+    scene = live._scene
+    np.testing.assert_allclose(scene.probe.position, position)
+    # The force arrow starts at the tip and runs along the probe axis (tcp z; here base -z) for F * scale.
+    arrow = np.asarray(scene.arrow.points)[0]
+    np.testing.assert_allclose(arrow[0], position, atol=1e-6)
+    np.testing.assert_allclose(arrow[1] - arrow[0], [0.0, 0.0, -20.0 * ARROW_M_PER_N], atol=1e-6)
+    # 7 of the 10 planned segments are done at 70 % progress.
+    assert len(scene.path_done.points) == 7
+    assert len(scene.path_todo.points) == 3
+    assert "20.0 N" in scene.status.content
+
+
+def test_frames_reach_the_gui_image(live: LiveView, wait_until: Callable[..., None]) -> None:
+    shown = live.stats.frames_shown
+    frame = np.tile(np.arange(64, dtype=np.uint8), (48, 1))
+    live.publish_frame(frame)
+    wait_until(lambda: live.stats.frames_shown > shown)
+    np.testing.assert_array_equal(live._scene.image.image, frame)
+
+
+def test_force_plot_has_measured_target_and_two_sigma_band(
+    live: LiveView, sample: type, wait_until: Callable[..., None]
+) -> None:
+    live.set_plan(ScenePlan.straight([0.40, 0.0, 0.10], [0.50, 0.0, 0.10], 0.10))
+    for i in range(200):  # 2 s of scan at 100 Hz; the plot keeps 50 samples per second of scan time
+        live.publish(sample(t_ns=10_000_000 * i, contact_force_n=5.0 + 0.01 * i, target_force_n=6.0, target_std_n=0.5))
+    wait_until(lambda: len(live._scene.plot.data[0]) >= 95)
+    t, upper, lower, target, measured = (np.asarray(c) for c in live._scene.plot.data)
+    assert np.all(np.diff(t) >= 0.02 - 1e-9)
+    np.testing.assert_allclose(upper - target, 1.0)
+    np.testing.assert_allclose(target - lower, 1.0)
+    np.testing.assert_allclose(measured, 5.0 + t, atol=1e-9)  # 0.01 N per 10 ms sample = 1 N/s
+
+
+async def _connect(port: int) -> websockets.ClientConnection:
+    return await websockets.connect(
+        f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=50 * 1024 * 1024
+    )
+
+
+def test_several_browsers_watch_at_once(live: LiveView, sample: type) -> None:
+    async def drain(client: websockets.ClientConnection) -> int:
+        """Messages until the socket has been quiet for a while."""
+        count = 0
+        with contextlib.suppress(TimeoutError):
+            while True:
+                await asyncio.wait_for(client.recv(), 1.0)
+                count += 1
+        return count
+
+    async def scenario() -> None:
+        clients = [await _connect(live.port) for _ in range(3)]
+        try:
+            # Each gets the whole scene on connect, then every update: one publish reaches all of them.
+            assert all(n >= 1 for n in await asyncio.gather(*(drain(c) for c in clients)))
+            live.publish(sample(t_ns=7_000_000_000, contact_force_n=12.3))
+            assert all(n >= 1 for n in await asyncio.gather(*(drain(c) for c in clients)))
+        finally:
+            for client in clients:
+                await client.close()
+
+    # In a thread of its own: another test's browser driver may own this thread's event loop.
+    with ThreadPoolExecutor(1) as pool:
+        pool.submit(asyncio.run, scenario()).result()

@@ -1,0 +1,39 @@
+"""The app factory: importable without control, hardware or learning; serves the built UI when there is one."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from fastapi.testclient import TestClient
+
+from sonorepro.api.app import create_app
+
+from ..conftest import make_settings
+
+
+def test_the_app_imports_no_control_hardware_or_learning_code() -> None:
+    code = (
+        "import sys, sonorepro.api.app, sonorepro.services.context\n"
+        "heavy = [m for m in sys.modules if m.startswith(('sonorepro.control', 'sonorepro.hardware', "
+        "'sonorepro.learning', 'sonorepro.metrics', 'sonorepro.recording'))]\n"
+        "print(heavy)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]"
+
+
+def test_the_built_frontend_is_served_at_the_root(tmp_path: Path) -> None:
+    dist = tmp_path / "dist"
+    dist.mkdir()
+    (dist / "index.html").write_text("<!doctype html><title>sonorepro</title>")
+    (dist / "app.js").write_text("console.log('ui')")
+    settings = make_settings(tmp_path / "data", f"sqlite:///{tmp_path / 'db.sqlite'}", frontend_dist=dist)
+    with TestClient(create_app(settings)) as client:
+        page = client.get("/")
+        assert page.status_code == 200
+        assert "<title>sonorepro</title>" in page.text
+        assert page.headers["x-content-type-options"] == "nosniff"
+        assert client.get("/app.js").text == "console.log('ui')"
+        assert client.get("/api/v1/health").json() == {"message": "ok"}  # the API still wins under /api

@@ -1,0 +1,88 @@
+"""Cookie sessions with CSRF, bearer tokens and their revocation, login throttling, security headers."""
+
+from __future__ import annotations
+
+from fastapi.testclient import TestClient
+
+from ..conftest import PASSWORD, Server
+
+
+def _browser(server: Server, role: str = "clinician") -> tuple[TestClient, str, str]:
+    client = TestClient(server.client.app, base_url="http://testserver")
+    response = client.post("/api/v1/auth/login", json={"username": f"{role}-user", "password": PASSWORD})
+    assert response.status_code == 200, response.text
+    return client, response.json()["csrf_token"], response.headers["set-cookie"]
+
+
+def test_the_session_cookie_is_httponly_and_samesite(server: Server) -> None:
+    _, _, set_cookie = _browser(server)
+    flags = {part.strip().lower() for part in set_cookie.split(";")}
+    assert "httponly" in flags
+    assert "samesite=strict" in flags
+    assert "path=/" in flags
+
+
+def test_cookie_writes_need_the_csrf_token(server: Server) -> None:
+    client, csrf, _ = _browser(server)
+    assert client.get("/api/v1/auth/me").json()["username"] == "clinician-user"
+    forged = client.post("/api/v1/patients", json={"code": "CSRF-1"})
+    assert forged.status_code == 403
+    assert "X-CSRF-Token" in forged.json()["detail"]
+    wrong = client.post("/api/v1/patients", json={"code": "CSRF-1"}, headers={"X-CSRF-Token": "guess"})
+    assert wrong.status_code == 403
+    ok = client.post("/api/v1/patients", json={"code": "CSRF-1"}, headers={"X-CSRF-Token": csrf})
+    assert ok.status_code == 201
+
+
+def test_logout_ends_the_session_at_once(server: Server) -> None:
+    client, csrf, set_cookie = _browser(server)
+    cookie = set_cookie.split(";")[0]
+    assert client.post("/api/v1/auth/logout", headers={"X-CSRF-Token": csrf}).status_code == 204
+    replay = TestClient(server.client.app, base_url="http://testserver")
+    assert replay.get("/api/v1/auth/me", headers={"Cookie": cookie}).status_code == 401
+
+
+def test_api_tokens_are_revocable_and_stored_hashed(server: Server) -> None:
+    created = server.client.post(
+        "/api/v1/auth/tokens", json={"name": "batch import"}, headers=server.auth("sonographer")
+    )
+    assert created.status_code == 201
+    token = created.json()["access_token"]
+    headers = {"Authorization": f"Bearer {token}"}
+    assert server.client.get("/api/v1/auth/me", headers=headers).status_code == 200
+    from sqlalchemy import select
+
+    from sonorepro.store.models import ApiToken
+
+    with server.context.sessions() as db:
+        hashes = set(db.scalars(select(ApiToken.token_hash)))
+    assert token not in hashes
+    assert all(len(h) == 64 for h in hashes)
+    # another user cannot revoke it; its owner can
+    other = server.client.delete(f"/api/v1/auth/tokens/{created.json()['id']}", headers=server.auth("clinician"))
+    assert other.status_code == 403
+    revoked = server.client.delete(f"/api/v1/auth/tokens/{created.json()['id']}", headers=headers)
+    assert revoked.status_code == 200
+    assert revoked.json()["revoked_at"] is not None
+    after = server.client.get("/api/v1/auth/me", headers=headers)
+    assert after.status_code == 401
+    assert "revoked" in after.json()["detail"]
+
+
+def test_login_is_rate_limited(server: Server) -> None:
+    form = {"username": "admin-user", "password": "wrong password!"}
+    statuses = [server.client.post("/api/v1/auth/token", data=form).status_code for _ in range(5)]
+    assert statuses == [401] * 5
+    limited = server.client.post("/api/v1/auth/token", data={"username": "admin-user", "password": PASSWORD})
+    assert limited.status_code == 429
+    assert int(limited.headers["retry-after"]) > 0
+    server.context.throttle.succeeded("admin-user", "testclient")  # let the module's other tests log in again
+
+
+def test_security_headers_on_every_answer(server: Server) -> None:
+    for response in (server.client.get("/api/v1/health"), server.client.get("/api/v1/patients")):
+        assert response.headers["x-content-type-options"] == "nosniff"
+        assert response.headers["referrer-policy"] == "no-referrer"
+        assert "default-src 'self'" in response.headers["content-security-policy"]
+        assert "frame-ancestors 'none'" in response.headers["content-security-policy"]
+        assert response.headers["cache-control"] == "no-store"

@@ -1,0 +1,124 @@
+"""Uploads: checked by type, size and parse before anything is stored; review as a signature."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import pytest
+from sqlalchemy import func, select
+
+from sonorepro.store.models import AuditEntry, Demonstration, ExamSession
+
+from ..conftest import PASSWORD, Server, blob_files
+
+
+def _stored(server: Server) -> tuple[int, int, int, int]:
+    with server.context.sessions() as db:
+        counts = tuple(
+            db.scalar(select(func.count()).select_from(t)) or 0 for t in (Demonstration, ExamSession, AuditEntry)
+        )
+    return (*counts, len(blob_files(server.context.settings)))  # type: ignore[return-value]
+
+
+def _upload(server: Server, patient: str, name: str, data: bytes, role: str = "sonographer"):
+    return server.client.post(
+        f"/api/v1/patients/{patient}/demonstrations",
+        files={"file": (name, data, "application/octet-stream")},
+        headers=server.auth(role),
+    )
+
+
+HEADER = b"timestamp,pos_x,pos_y,pos_z,quat_x,quat_y,quat_z,quat_w,force_x,force_y,force_z,torque_x,torque_y,torque_z\n"
+
+
+@pytest.mark.parametrize(
+    ("name", "data", "status", "says"),
+    [
+        ("scan.txt", b"hello", 415, "upload a sonorepro recording (.mcap) or a CoLeCT CSV"),
+        ("scan.csv", b"time,x,y\n1,2,3\n", 415, "header starts with"),
+        ("scan.mcap", b"PK\x03\x04 not an mcap file at all", 415, "not an MCAP file"),
+        ("scan.csv", HEADER + b"1.0,abc,0,0,0,0,0,1,0,0,-5,0,0,0\n", 422, "could not be read as a demonstration"),
+        ("scan.csv", HEADER, 422, "could not be read as a demonstration"),
+    ],
+)
+def test_bad_uploads_are_refused_and_leave_nothing(
+    server: Server, name: str, data: bytes, status: int, says: str
+) -> None:
+    patient = server.new_patient()
+    before = _stored(server)
+    response = _upload(server, patient, name, data)
+    assert response.status_code == status, response.text
+    assert response.headers["content-type"] == "application/problem+json"
+    assert says in response.json()["detail"]
+    assert response.json()["errors"][0]["field"] == "file"
+    assert _stored(server) == before
+
+
+def test_an_upload_over_the_size_limit_is_refused(
+    server: Server, make_csv: Callable[..., bytes], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    patient = server.new_patient()
+    data = make_csv(1)
+    monkeypatch.setattr(server.context.settings, "max_upload_bytes", len(data) - 1)
+    before = _stored(server)
+    response = _upload(server, patient, "take.csv", data)
+    assert response.status_code == 413
+    assert "exceeds the limit" in response.json()["detail"]
+    assert _stored(server) == before
+
+
+def test_upload_review_and_download(server: Server, make_csv: Callable[..., bytes]) -> None:
+    patient = server.new_patient()
+    data = make_csv(2)
+    created = _upload(server, patient, "take.csv", data)
+    assert created.status_code == 201, created.text
+    demo = created.json()
+    assert (demo["status"], demo["file_format"], demo["source"], demo["size_bytes"]) == (
+        "recorded",
+        "csv",
+        "colect",
+        len(data),
+    )
+    assert demo["quality"]["duration_s"] == pytest.approx(6.0, abs=0.01)
+    assert demo["quality"]["max_force_n"] > 15.0  # the compression of the synthetic take
+    assert _upload(server, patient, "again.csv", data).status_code == 409  # same bytes, same patient
+
+    downloaded = server.client.get(f"/api/v1/demonstrations/{demo['id']}/file", headers=server.auth("clinician"))
+    assert downloaded.content == data
+
+    url = f"/api/v1/demonstrations/{demo['id']}"
+    wrong = server.client.post(
+        f"{url}/approve", json={"password": "not my password"}, headers=server.auth("sonographer")
+    )
+    assert wrong.status_code == 401
+    assert server.client.get(url, headers=server.auth("sonographer")).json()["status"] == "recorded"
+    approved = server.client.post(f"{url}/approve", json={"password": PASSWORD}, headers=server.auth("sonographer"))
+    assert approved.status_code == 200
+    assert approved.json()["status"] == "approved"
+    assert approved.json()["reviewed_by_id"] == str(server.user_ids["sonographer"])
+    assert (
+        server.client.post(f"{url}/reject", json={"reason": "late"}, headers=server.auth("clinician")).status_code
+        == 409
+    )
+
+    listed = server.client.get(
+        f"/api/v1/patients/{patient}/demonstrations?status=approved", headers=server.auth("admin")
+    ).json()
+    assert [d["id"] for d in listed["data"]] == [demo["id"]]
+    assert listed["count"] == 1
+
+    audit = server.client.get("/api/v1/audit?limit=5", headers=server.auth("admin")).json()["data"]
+    approval = next(e for e in audit if e["action"] == "demonstration.approved")
+    assert approval["object_id"] == demo["id"]
+    assert "approve it as a reference scan" in approval["reason"]
+    assert (approval["old_value"], approval["new_value"]) == ({"status": "recorded"}, {"status": "approved"})
+
+
+def test_a_rejection_needs_a_reason(server: Server, make_csv: Callable[..., bytes]) -> None:
+    patient = server.new_patient()
+    demo = _upload(server, patient, "take.csv", make_csv(3)).json()
+    url = f"/api/v1/demonstrations/{demo['id']}/reject"
+    assert server.client.post(url, json={"reason": "   "}, headers=server.auth("clinician")).status_code == 422
+    rejected = server.client.post(url, json={"reason": "probe lifted mid-scan"}, headers=server.auth("clinician"))
+    assert rejected.json()["status"] == "rejected"
+    assert rejected.json()["review_reason"] == "probe lifted mid-scan"

@@ -1,0 +1,132 @@
+"""Kill the real server process (SIGKILL) mid-training and mid-scan: after a restart nothing is lost and nothing
+stays ``running`` forever."""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import httpx
+
+from sonorepro.services import demonstrations, patients, users
+from sonorepro.services.context import build_context
+
+from ..conftest import FAST_HASH, PASSWORD, colect_csv, make_settings
+
+STALE_AFTER_S = 1.5
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+@contextmanager
+def serve(data_dir: Path, database_url: str) -> Iterator[tuple[subprocess.Popen[bytes], httpx.Client]]:
+    port = _free_port()
+    env = {
+        **os.environ,
+        "SONOREPRO_JOB_HEARTBEAT_S": "0.2",
+        "SONOREPRO_JOB_STALE_AFTER_S": str(STALE_AFTER_S),
+        "SONOREPRO_LIVE_VIEW": "false",
+    }
+    env.update({f"SONOREPRO_{k.upper()}": str(v) for k, v in FAST_HASH.items()})
+    log = (data_dir / f"server-{port}.log").open("wb")
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sonorepro.cli.main",
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--data-dir",
+            str(data_dir),
+            "--database-url",
+            database_url,
+        ],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    client = httpx.Client(base_url=f"http://127.0.0.1:{port}/api/v1", timeout=10.0)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if client.get("/health").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert process.poll() is None, (data_dir / f"server-{port}.log").read_text()
+            assert time.monotonic() < deadline, "server did not start"
+            time.sleep(0.2)
+        token = client.post("/auth/token", data={"username": "doc", "password": PASSWORD}).json()["access_token"]
+        client.headers["Authorization"] = f"Bearer {token}"
+        yield process, client
+    finally:
+        client.close()
+        if process.poll() is None:
+            process.send_signal(signal.SIGKILL)
+        process.wait(10)
+        log.close()
+
+
+def _poll(client: httpx.Client, url: str, done, timeout_s: float = 90.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        body = client.get(url).json()
+        if done(body):
+            return body
+        assert time.monotonic() < deadline, f"{url} stuck: {body}"
+        time.sleep(0.1)
+
+
+def test_a_killed_server_loses_nothing(tmp_path: Path) -> None:
+    data_dir = tmp_path / "data"
+    database_url = f"sqlite:///{tmp_path / 'clinic.db'}"
+    context = build_context(make_settings(data_dir, database_url), run_embedded_worker=False)
+    with context.sessions() as db:
+        doctor = users.create_user(db, None, "doc", PASSWORD, "clinician")
+        patient = patients.create_patient(db, doctor, "DUR-1")
+        for seed in range(3):
+            upload = demonstrations.Upload(f"take{seed}.csv", "text/csv", io.BytesIO(colect_csv(seed)))
+            demo = demonstrations.upload_demonstration(
+                db, context.blobs, doctor, patient.id, upload, max_bytes=10**8, scratch_dir=data_dir / "uploads"
+            )
+            demonstrations.approve(db, doctor, demo.id, PASSWORD)
+        patient_id = patient.id
+    context.stop()
+
+    with serve(data_dir, database_url) as (process, client):
+        model = client.post(f"/patients/{patient_id}/models", json={}).json()
+        _poll(client, f"/jobs/{model['job_id']}", lambda j: j["status"] == "running" and j["progress"] > 0.05)
+        process.send_signal(signal.SIGKILL)  # mid-training
+        process.wait(10)
+    with serve(data_dir, database_url) as (process, client):
+        job = _poll(client, f"/jobs/{model['job_id']}", lambda j: j["status"] in ("succeeded", "failed"))
+        assert (job["status"], job["attempts"]) == ("succeeded", 2)
+        assert client.get(f"/models/{model['id']}").json()["status"] == "ready"
+        scan = client.post(f"/patients/{patient_id}/scans", json={"model_id": model["id"], "robot": "sim"}).json()
+        _poll(client, f"/scans/{scan['id']}", lambda s: s["status"] == "running" and s["progress"] > 0)
+        process.send_signal(signal.SIGKILL)  # mid-scan
+        process.wait(10)
+    with serve(data_dir, database_url) as (_, client):
+        after = client.get(f"/scans/{scan['id']}").json()
+        assert after["status"] == "failed"
+        assert "server stopped" in after["error"]
+        assert after["recording_sha256"]  # the partial recording was recovered and kept
+        fresh = client.post(f"/patients/{patient_id}/scans", json={"model_id": model["id"], "robot": "sim"})
+        assert fresh.status_code == 202  # the robot is free again
+        client.post(f"/scans/{fresh.json()['id']}/abort", json={"reason": "test over"})

@@ -1,0 +1,188 @@
+"""Fixtures of the server tests: real SQLite and PostgreSQL databases, real Redis, the app, users per role.
+
+PostgreSQL tests get a database of their own (created from the ``test`` database, dropped afterwards) so parallel
+runs never collide; Redis tests a queue name of their own. An unreachable service makes the tests FAIL (the
+connection error propagates), never skip.
+"""
+
+from __future__ import annotations
+
+import io
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, text
+
+from sonorepro.api.app import create_app
+from sonorepro.services import users
+from sonorepro.services.context import ServerContext, build_context
+from sonorepro.settings import Settings
+
+PG_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+REDIS_URL = "redis://127.0.0.1:6379/0"
+PASSWORD = "correct horse battery staple"
+# argon2id at its lowest cost: the tests exercise the same code, hashing fast on a shared 2-core machine.
+FAST_HASH = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
+BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
+
+
+@contextmanager
+def postgres_database() -> Iterator[str]:
+    """A fresh, empty PostgreSQL database for one test or module; dropped afterwards."""
+    name = f"srp_{uuid.uuid4().hex[:16]}"
+    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+    try:
+        with admin.connect() as connection:
+            connection.execute(text(f'CREATE DATABASE "{name}"'))
+        yield PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
+    finally:
+        with admin.connect() as connection:
+            connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+@contextmanager
+def database(backend: str, folder: Path) -> Iterator[str]:
+    if backend == "postgres":
+        with postgres_database() as url:
+            yield url
+    else:
+        yield f"sqlite:///{folder / 'test.db'}"
+
+
+def make_settings(data_dir: Path, database_url: str, **overrides: object) -> Settings:
+    # No live 3D view unless a test asks for it (tests/server/api/test_live.py): loading its meshes is slow.
+    values: dict[str, object] = {
+        "data_dir": data_dir,
+        "database_url": database_url,
+        "live_view": False,
+        **FAST_HASH,
+        **overrides,
+    }
+    return Settings(**values)  # type: ignore[arg-type]
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
+
+
+@pytest.fixture
+def database_url(backend: str, tmp_path: Path) -> Iterator[str]:
+    with database(backend, tmp_path) as url:
+        yield url
+
+
+@pytest.fixture
+def settings(tmp_path: Path, database_url: str) -> Settings:
+    return make_settings(tmp_path / "data", database_url)
+
+
+@pytest.fixture
+def context(settings: Settings) -> Iterator[ServerContext]:
+    """The server's parts without a running worker (tests drive jobs themselves)."""
+    ctx = build_context(settings, run_embedded_worker=False)
+    try:
+        yield ctx
+    finally:
+        ctx.stop()
+
+
+@dataclass
+class Server:
+    """A running app with one user per role, each logged in with a bearer token."""
+
+    client: TestClient
+    context: ServerContext
+    tokens: dict[str, str] = field(default_factory=dict)
+    user_ids: dict[str, uuid.UUID] = field(default_factory=dict)
+
+    def auth(self, role: str) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.tokens[role]}"}
+
+    def new_patient(self, role: str = "clinician") -> str:
+        code = f"P-{uuid.uuid4().hex[:10]}"
+        response = self.client.post("/api/v1/patients", json={"code": code}, headers=self.auth(role))
+        assert response.status_code == 201, response.text
+        return str(response.json()["id"])
+
+
+def start_server(settings: Settings, **app_kwargs: object) -> Iterator[Server]:
+    app = create_app(settings, **app_kwargs)  # type: ignore[arg-type]
+    with TestClient(app, base_url="http://testserver") as client:
+        server = Server(client=client, context=app.state.context)
+        with server.context.sessions() as db:
+            for role in ("sonographer", "clinician", "admin"):
+                user = users.create_user(db, None, f"{role}-user", PASSWORD, role)
+                server.user_ids[role] = user.id
+        for role in ("sonographer", "clinician", "admin"):
+            response = client.post("/api/v1/auth/token", data={"username": f"{role}-user", "password": PASSWORD})
+            assert response.status_code == 200, response.text
+            server.tokens[role] = response.json()["access_token"]
+        yield server
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def server(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """One server per test module and database backend (users are made once: hashing is the slow part)."""
+    folder = tmp_path_factory.mktemp("server")
+    with database(str(request.param), folder) as url:
+        yield from start_server(make_settings(folder / "data", url))
+
+
+def colect_csv(seed: int = 0, *, duration_s: float = 6.0, rate_hz: float = 1000.0) -> bytes:
+    """A CoLeCT recorder CSV as DESIGN.md describes it: 1 kHz rows, a tracked pose on about 1 row in 10 (zeros
+    otherwise), the sensor's reaction force (negative z while pressing), torque in N·mm."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    contact = np.clip((t - 0.5) / 0.3, 0.0, 1.0) * np.clip((duration_s - 0.5 - t) / 0.3, 0.0, 1.0)
+    level = 6.0 + 0.7 * rng.standard_normal()
+    press = 14.0 * np.exp(-(((t - duration_s / 2) / 0.4) ** 2))
+    force_z = -(contact * (level + press)) + 0.1 * rng.standard_normal(t.size)
+    x = 0.06 * np.clip((t - 0.5) / (duration_s - 1.0), 0.0, 1.0)
+    tracked = (np.arange(t.size) % 10 == 0) & (rng.random(t.size) > 0.05)
+    rows = np.zeros((t.size, 14))
+    rows[:, 0] = 1000.0 + t
+    rows[tracked, 1] = x[tracked]
+    rows[tracked, 2] = 0.001 * rng.standard_normal(int(tracked.sum()))
+    rows[tracked, 3] = 0.1
+    rows[tracked, 7] = 1.0  # quaternion x, y, z, w = 0, 0, 0, 1
+    rows[:, 8:10] = 0.2 * rng.standard_normal((t.size, 2))
+    rows[:, 10] = force_z
+    rows[:, 11:14] = 5.0 * rng.standard_normal((t.size, 3))
+    out = io.StringIO()
+    out.write(
+        "timestamp,pos_x,pos_y,pos_z,quat_x,quat_y,quat_z,quat_w,force_x,force_y,force_z,torque_x,torque_y,torque_z\n"
+    )
+    np.savetxt(out, rows, delimiter=",", fmt="%.6f")
+    return out.getvalue().encode()
+
+
+@pytest.fixture
+def make_csv() -> Callable[..., bytes]:
+    return colect_csv
+
+
+def blob_files(settings: Settings) -> list[Path]:
+    """Every stored blob (temporary files excluded)."""
+    return [p for p in settings.blob_dir.rglob("*") if p.is_file() and p.parent.name != "tmp"]
+
+
+@pytest.fixture
+def redis_queue_name() -> Iterator[str]:
+    """A queue name of this test's own on the real Redis (fails if Redis does not answer)."""
+    from redis import Redis
+
+    connection = Redis.from_url(REDIS_URL)
+    connection.ping()
+    name = f"srp-test-{uuid.uuid4().hex[:12]}"
+    yield name
+    for key in connection.scan_iter(f"rq:*{name}*"):
+        connection.delete(key)
+    connection.close()
