@@ -368,25 +368,47 @@ class RecordingManager:
             item.thread.join(timeout_s)
 
     def recover_interrupted(self) -> int:
-        """At start: recordings a dead server left running become failed, their partial files deleted."""
+        """At start: recordings a dead server left running are recovered up to their last durable second and
+        offered for review (status ``stopped``, kept or discarded by the sonographer like any take); a file with
+        nothing valid in it ends ``failed``."""
+        from sonorepro.recording import recover_recording
+
         with self.sessions() as db:
             stale = db.scalars(
                 select(RecordingSession).where(RecordingSession.status == RecordingStatus.RUNNING.value)
             ).all()
             for row in stale:
-                row.status = RecordingStatus.FAILED.value
-                row.error = "the server stopped during this recording; record the take again"
+                path = self._file(row.id)
+                report = recover_recording(path) if path.exists() else None
+                quality = None
+                if report is not None and report.status in ("recovered", "already_closed"):
+                    try:
+                        quality = recording_quality(path, self.settings.force_limit_n)
+                    except Exception as failure:  # unreadable even after recovery: reported, never kept
+                        log.warning("recording %s recovered but unreadable: %s", row.id, failure)
+                if quality is not None and report is not None:
+                    row.status = RecordingStatus.STOPPED.value
+                    row.quality = quality
+                    row.error = (
+                        f"the server stopped during this recording; recovered {report.valid_duration_s:.1f} s: "
+                        "review the take before keeping it"
+                    )
+                    action = "recording.recovered"
+                else:
+                    row.status = RecordingStatus.FAILED.value
+                    row.error = "the server stopped during this recording before anything durable was written"
+                    action = "recording.failed"
+                    shutil.rmtree(path.parent, ignore_errors=True)
                 row.stopped_at = utcnow()
                 audit.record(
                     db,
                     None,
-                    "recording.failed",
+                    action,
                     "recording",
                     row.id,
                     old={"status": RecordingStatus.RUNNING.value},
                     new={"status": row.status, "error": row.error},
                 )
-                shutil.rmtree(self._file(row.id).parent, ignore_errors=True)
             db.commit()
             return len(stale)
 

@@ -12,7 +12,7 @@ import pytest
 
 from ..conftest import BACKENDS, PASSWORD, Server, colect_csv, database, make_settings, start_server
 
-N_DEMOS = 3
+N_DEMOS = 6  # issue 5: "upload six demonstrations, approve, train, scan"
 FINAL = ("completed", "aborted", "failed")
 
 
