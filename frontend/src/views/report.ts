@@ -1,0 +1,187 @@
+import { get } from "../api";
+import { errorBox } from "../app";
+import { hasEndpoint, notYet } from "../capabilities";
+import { chartSvg, COLOURS, drawChart, legendFor, whenAttached, type ChartSpec } from "../charts";
+import { h, fmt, pill, when } from "../dom";
+import type { Patient, Role, SafetyEvent, Scan, ScanTrace, StripFrame } from "../types";
+
+export function traceSpec(t: ScanTrace): ChartSpec {
+  return {
+    xLabel: "time since contact (s)",
+    yLabel: "force (N)",
+    band: {
+      label: "target ±2σ", t: t.t_s, fill: COLOURS.band, edge: COLOURS.bandEdge,
+      lower: t.target_n.map((m, i) => m - 2 * t.target_std_n[i]), upper: t.target_n.map((m, i) => m + 2 * t.target_std_n[i]),
+    },
+    curves: [
+      ...t.demonstrated.map((d) => ({ label: "demonstrated", t: d.t_s, y: d.force_n, colour: COLOURS.demo, width: 1 })),
+      { label: "target", t: t.t_s, y: t.target_n, colour: COLOURS.target, width: 2, dash: [6, 4] },
+      { label: "measured", t: t.t_s, y: t.measured_n, colour: COLOURS.measured, width: 2 },
+    ],
+  };
+}
+
+/** Measured vs target vs demonstrated force: uPlot on screen, the same chart as SVG in the downloaded file. */
+async function forceCard(scan: Scan): Promise<HTMLElement> {
+  const card = h("section", { class: "card", id: "trace" }, h("h2", {}, "Force: measured, target and demonstrated"));
+  if (!(await hasEndpoint("get", "/scans/{}/trace"))) {
+    card.append(h("p", { class: "notice", role: "note", id: "trace-unavailable" }, notYet("The force trace of a scan")));
+    return card;
+  }
+  if (!scan.recording_sha256) {
+    card.append(h("p", { class: "muted" }, "This scan stopped before anything was recorded."));
+    return card;
+  }
+  if (scan.metrics?.error) {
+    // The server cannot align this recording with the demonstrations (e.g. stopped before first contact).
+    card.append(h("p", { class: "muted" }, "No force trace: the recording could not be aligned with the demonstrations (see the note above)."));
+    return card;
+  }
+  try {
+    const trace = await get<ScanTrace>(`/scans/${scan.id}/trace?points=600`);
+    const spec = traceSpec(trace);
+    const onScreen = h("div", { class: "plot", id: "trace-plot", "data-no-export": "" });
+    const svg = chartSvg(spec, 900, 320);
+    svg.setAttribute("aria-label", "Force during the scan: measured, target with ±2σ band, and the demonstrations");
+    card.append(onScreen, h("div", { class: "trace-svg export-only" }, svg),
+      h("p", { class: "muted small" }, "Blue: measured. Orange dashed: target with its ±2σ band. Grey: the validation demonstrations, aligned at first contact."));
+    whenAttached(onScreen, () => {
+      drawChart(onScreen, spec, 300);
+      onScreen.append(legendFor(spec));
+    });
+  } catch (error) {
+    card.append(errorBox(error));
+  }
+  return card;
+}
+
+/** Demonstration and replay frames side by side, evenly spaced over the scan. */
+async function stripCard(scan: Scan, role: Role): Promise<HTMLElement> {
+  const card = h("section", { class: "card", id: "strip" }, h("h2", {}, "Images: demonstration and replay"));
+  if (role === "admin") {
+    card.append(h("p", { class: "muted" }, "Ultrasound images are shown to the clinical roles only."));
+    return card;
+  }
+  if (!(await hasEndpoint("get", "/scans/{}/strip"))) {
+    card.append(h("p", { class: "notice", role: "note", id: "strip-unavailable" }, notYet("The image strip of a scan")));
+    return card;
+  }
+  if (!scan.recording_sha256 || scan.metrics?.error) {
+    card.append(h("p", { class: "muted" }, scan.recording_sha256 ? "No image pairs: the recording could not be aligned with the demonstrations." : "No images were recorded."));
+    return card;
+  }
+  try {
+    const { frames } = await get<{ frames: StripFrame[] }>(`/scans/${scan.id}/strip?count=6`);
+    if (frames.length === 0) {
+      card.append(h("p", { class: "muted" }, "No image pairs in this scan."));
+      return card;
+    }
+    // One column per moment: the demonstration above, the replay below, so the eye compares down a column.
+    const image = (src: string | null, what: string, t: number) => src
+      ? h("img", { src, alt: `${what} ultrasound ${fmt(t, 1, "s")} after contact` })
+      : h("span", { class: "muted small" }, "no frame this far after contact");
+    card.append(h("table", { class: "strip", id: "strip-frames" },
+      h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "since contact"), frames.map((f) => h("th", { scope: "col" }, fmt(f.t_s, 1, "s"))))),
+      h("tbody", {},
+        h("tr", {}, h("th", { scope: "row" }, "Demonstration"), frames.map((f) => h("td", {}, image(f.demonstration, "Demonstration", f.t_s)))),
+        h("tr", {}, h("th", { scope: "row" }, "Replay (this scan)"), frames.map((f) => h("td", {}, image(f.scan, "Replay", f.t_s)))))));
+  } catch (error) {
+    card.append(errorBox(error));
+  }
+  return card;
+}
+
+function metricRow(label: string, value: string, note = ""): HTMLElement {
+  return h("tr", {}, h("th", { scope: "row" }, label), h("td", { class: "num" }, value), h("td", { class: "muted small" }, note));
+}
+
+function eventText(e: SafetyEvent): string {
+  const what = e.kind ?? e.reason ?? "event";
+  const detail = e.message ?? e.detail ?? "";
+  return `${typeof e.t_s === "number" ? `${e.t_s.toFixed(2)} s · ` : ""}${what}${detail ? `: ${String(detail)}` : ""}`;
+}
+
+/** The report as a self-contained HTML document: the report's markup and every style rule inlined, no scripts. */
+export function standaloneHtml(report: HTMLElement, title: string): string {
+  const css = Array.from(document.styleSheets)
+    .map((sheet) => {
+      try {
+        return Array.from(sheet.cssRules).map((r) => r.cssText).join("\n");
+      } catch {
+        return "";
+      }
+    })
+    .join("\n");
+  const clone = report.cloneNode(true) as HTMLElement;
+  clone.querySelectorAll("[data-no-export]").forEach((el) => el.remove());
+  clone.querySelectorAll(".export-only").forEach((el) => el.classList.remove("export-only"));
+  const escapedTitle = title.replace(/[<>&"]/g, (c) => `&#${c.charCodeAt(0)};`);
+  return `<!doctype html><html lang="en"><head><meta charset="utf-8"><title>${escapedTitle}</title><style>${css}</style></head><body><main>${clone.outerHTML}</main></body></html>`;
+}
+
+export async function reportSection(scan: Scan, patient: Patient, role: Role): Promise<HTMLElement> {
+  const m = scan.metrics ?? {};
+  const sites = m.compression_sites ?? [];
+  // The recording's events carry their time; the scan row's are the same events without it: show one list.
+  const events = (m.safety_events ?? []).length > 0 ? m.safety_events ?? [] : scan.safety_events ?? [];
+  const title = `Scan report ${patient.code} ${scan.created_at.slice(0, 10)}`;
+  const report = h(
+    "article",
+    { class: "report", id: "report" },
+    h("div", { class: "title-row" }, h("h1", {}, `Scan report · ${patient.code}`), pill(scan.status)),
+    h("p", { class: "muted" }, `Robot ${scan.robot} · started ${when(scan.started_at)} · finished ${when(scan.finished_at)} · `,
+      `${fmt(m.duration_s, 1, "s")} recorded · compared with ${m.n_validation ?? 0} validation demonstrations`),
+    scan.error ? h("div", { class: "alert alert-error" }, scan.error) : null,
+    m.error ? h("div", { class: "alert alert-error" }, `Metrics could not be computed: ${m.error}`) : null,
+    h(
+      "div",
+      { class: "split" },
+      h(
+        "section",
+        { class: "card" },
+        h("h2", {}, "Replay against the demonstrations"),
+        h("table", { class: "table metrics", id: "metrics" }, h("tbody", {},
+          metricRow("Force RMSE", `${fmt(m.force_rmse_mean, 2, "N")} ± ${fmt(m.force_rmse_std, 2)}`, "measured vs each demonstration, same time since contact"),
+          metricRow("Demonstrations' own spread", fmt(m.demo_spread_rmse, 2, "N"), "the floor no controller can beat"),
+          metricRow("Peak force", fmt(m.max_force, 1, "N")),
+          metricRow("PSNR", fmt(m.psnr, 1, "dB"), `${m.image_pairs ?? 0} frame pairs`),
+          metricRow("ZNCC", fmt(m.zncc, 3)),
+          metricRow("SSIM", fmt(m.ssim, 3)))),
+        (m.force_rmse_per_demo ?? []).length > 0 &&
+          h("p", { class: "muted small" }, `Per demonstration: ${(m.force_rmse_per_demo ?? []).map((v) => fmt(v, 2)).join(", ")} N`),
+      ),
+      h(
+        "section",
+        { class: "card" },
+        h("h2", {}, "Compression sites"),
+        sites.length === 0
+          ? h("p", { class: "muted" }, "No compression in this scan.")
+          : h("table", { class: "table", id: "sites" },
+              h("thead", {}, h("tr", {}, h("th", {}, "At"), h("th", {}, "Force"), h("th", {}, "Compressibility"), h("th", {}, "Verdict"))),
+              h("tbody", {}, sites.map((s) => h("tr", {},
+                h("td", {}, fmt(s.at_mm, 0, "mm")), h("td", {}, fmt(s.force_n, 1, "N")),
+                h("td", {}, h("meter", { min: "0", max: "1", value: String(s.compressibility) }), " ", fmt(s.compressibility, 2)),
+                h("td", {}, s.compressible ? h("span", { class: "verdict ok" }, "compressible") : h("span", { class: "verdict bad" }, "NOT compressible: suspect thrombus")))))),
+        h("h2", {}, "Safety events"),
+        events.length === 0 ? h("p", { class: "muted" }, "None.") : h("ul", { id: "events" }, events.map((e) => h("li", {}, eventText(e)))),
+      ),
+    ),
+    await forceCard(scan),
+    await stripCard(scan, role),
+    (m.notes ?? []).length > 0 && h("section", { class: "card" }, h("h2", {}, "Notes"), h("ul", {}, (m.notes ?? []).map((n) => h("li", {}, n)))),
+  );
+  const download = h("button", {
+    class: "btn", type: "button", id: "download-report",
+    onclick: () => {
+      const blob = new Blob([standaloneHtml(report, title)], { type: "text/html" });
+      const a = h("a", { href: URL.createObjectURL(blob), download: `${title.replace(/\s+/g, "-")}.html` });
+      a.click();
+      window.setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+    },
+  }, "Download report (HTML)");
+  const print = h("button", { class: "btn", type: "button", id: "print-report", onclick: () => window.print() }, "Print or save as PDF");
+  const actions = h("div", { class: "actions", "data-no-export": "" }, download, print,
+    scan.recording_sha256 && h("a", { class: "btn", href: `/api/v1/scans/${scan.id}/dicom` }, "Download DICOM"));
+  report.append(actions);
+  return report;
+}

@@ -1,0 +1,190 @@
+"""The browser tests' world: the real server (SQLite, simulated robot in simulated time, embedded job worker,
+the built UI) on 127.0.0.1, the live view beside it, three simulated demonstrations, and headless Chromium.
+
+Every page a test opens is watched for console errors and failed requests; any one fails the test.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import uvicorn
+from playwright.sync_api import Browser, ConsoleMessage, Page, sync_playwright
+
+from sonorepro.live import LiveView
+from sonorepro.live.server import create_app_with_live_view
+from sonorepro.services import users
+from sonorepro.settings import Settings
+
+REPO = Path(__file__).resolve().parents[2]
+DIST = REPO / "frontend" / "dist"
+ARTIFACTS = REPO / "tests" / "artifacts" / "ui"
+PASSWORD = "correct horse battery staple"
+FAST_HASH = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+VIEWPORTS = {"desktop": {"width": 1280, "height": 800}, "tablet": {"width": 820, "height": 1180}}
+
+
+@dataclass
+class Running:
+    base_url: str
+    live: LiveView
+    demos: list[Path]
+    state: dict[str, str] = field(default_factory=dict)  # ids handed from one flow to the next
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="session")
+def demos(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Three takes of the simulated sonographer (standard scenario, phantom B), as the recording CLI writes them."""
+    from sonorepro.hardware.simulator.patients import patient_preset
+    from sonorepro.hardware.simulator.sonographer import record_demonstrations
+
+    return record_demonstrations("standard", patient_preset("phantom-b"), 3, tmp_path_factory.mktemp("demos"), seed=0)
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory: pytest.TempPathFactory, demos: list[Path]) -> Iterator[Running]:
+    if not (DIST / "index.html").is_file():
+        raise AssertionError(f"the UI is not built: run `make frontend` (npm ci && npm run build in {DIST.parent})")
+    data = tmp_path_factory.mktemp("server")
+    # Simulated time (not paced to the wall clock): on a shared 2-core machine a wall-clock 500 Hz loop misses its
+    # deadlines and the safety guard fails the scan; in simulated time the loop is exact and the UI sees the same
+    # messages, only sooner.
+    settings = Settings(data_dir=data, database_url="", sim_realtime=False, **FAST_HASH)  # type: ignore[arg-type]
+    live = LiveView(port=0)
+    live.start()
+    app = create_app_with_live_view(settings, live)
+    port = _free_port()
+    uv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", ws="websockets"))
+    thread = threading.Thread(target=uv.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not uv.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise AssertionError("the server did not start")
+        time.sleep(0.05)
+    with app.state.context.sessions() as db:
+        for role in ("sonographer", "clinician", "admin"):
+            users.create_user(db, None, f"{role}-e2e", PASSWORD, role)
+    try:
+        yield Running(base_url=f"http://127.0.0.1:{port}", live=live, demos=demos)
+    finally:
+        uv.should_exit = True
+        thread.join(timeout=15)
+        live.stop()
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Browser]:
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        try:
+            yield chromium
+        finally:
+            chromium.close()
+
+
+class Watched:
+    """A page and every console error or failed request it produced."""
+
+    def __init__(self, page: Page) -> None:
+        self.page = page
+        self.errors: list[str] = []
+        page.on("console", self._console)
+        page.on("pageerror", lambda error: self.errors.append(f"page error: {error}"))
+        page.on("requestfailed", lambda request: self.errors.append(f"request failed: {request.url}"))
+
+    def _console(self, message: ConsoleMessage) -> None:
+        if message.type == "error":
+            self.errors.append(f"console: {message.text}")
+
+    def shot(self, name: str, page: Page | None = None) -> None:
+        """Save a screenshot of this page (or of another ``page``) as tests/artifacts/ui/<name>.png."""
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        (page or self.page).screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=page is None)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    report = yield
+    if report.when == "call":
+        item.stash[FAILED] = report.failed
+    return report
+
+
+FAILED = pytest.StashKey[bool]()
+
+
+@pytest.fixture
+def open_page(request: pytest.FixtureRequest, browser: Browser, server: Running) -> Iterator[object]:
+    """``open_page(viewport="desktop") -> Watched``; asserts at the end that no page logged an error. A failed
+    test leaves a screenshot of each of its pages as tests/artifacts/ui/failed-<test>-<n>.png."""
+    watched: list[Watched] = []
+    contexts = []
+
+    def open_(viewport: str = "desktop") -> Watched:
+        context = browser.new_context(viewport=VIEWPORTS[viewport], base_url=server.base_url, accept_downloads=True)
+        contexts.append(context)
+        page = Watched(context.new_page())
+        page.page.set_default_timeout(30_000)
+        watched.append(page)
+        return page
+
+    yield open_
+    if request.node.stash.get(FAILED, False):
+        for n, page in enumerate(watched):
+            page.shot(f"failed-{request.node.name}-{n}")
+    errors = [e for w in watched for e in w.errors]
+    for context in contexts:
+        context.close()
+    assert errors == [], f"the browser reported errors: {errors}"
+
+
+def _sign_in(page: Page, role: str) -> None:
+    page.goto("/#/login")
+    page.fill("#username", f"{role}-e2e")
+    page.fill("#password", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_selector("header.topbar")
+
+
+def _wait_js(page: Page, expression: str, timeout_s: float = 60.0) -> None:
+    """Poll a JavaScript expression until truthy. (``page.wait_for_function`` evaluates its predicate with
+    ``eval``, which the server's CSP forbids; ``page.evaluate`` goes through the DevTools protocol instead.)"""
+    deadline = time.monotonic() + timeout_s
+    while not page.evaluate(f"() => Boolean({expression})"):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"still false after {timeout_s} s: {expression}")
+        page.wait_for_timeout(100)
+
+
+@pytest.fixture
+def wait_js() -> object:
+    """``wait_js(page, expression, timeout_s=60)``."""
+    return _wait_js
+
+
+@pytest.fixture
+def sign_in() -> object:
+    """``sign_in(page, role)`` through the login form (a fixture: tests cannot import conftest)."""
+    return _sign_in
