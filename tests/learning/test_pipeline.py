@@ -184,3 +184,15 @@ def test_every_input_kind_trains(compression_demos) -> None:
         train_force_model(compression_demos[:3], input_kind="velocity")
     with pytest.raises(ValueError, match="at least 2 demonstrations"):
         train_force_model(compression_demos[:1])
+
+
+def test_still_segments_keep_runs_of_at_least_the_minimum() -> None:
+    from sonorepro.learning.pipeline import still_segments
+
+    t = np.arange(20) * 0.1
+    # Still (dwell > 0) at samples 3..5 (a 0.3 s pause from sample 2) and 9..16 (0.8 s from sample 8).
+    still = np.zeros(20, dtype=bool)
+    still[3:6] = still[9:17] = True
+    dwell = np.where(still, 0.1, 0.0)
+    assert still_segments(t, dwell, 0.5) == [(9, 17)]
+    assert still_segments(t, dwell, 0.25) == [(3, 6), (9, 17)]

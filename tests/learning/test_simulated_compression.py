@@ -45,7 +45,8 @@ def test_force_is_a_push_along_the_reference(sim_model: ForceModel) -> None:
     assert raw.min() > 0.5, f"raw mean {raw.min():.2f} N at t = {t[np.argmin(raw)]:.2f} s"
     # The compression held longer than demonstrated reads as its end (the dwell saturates at the longest pause).
     pause = max(sim_model.pauses, key=lambda p: p.end_s - p.start_s)
-    assert pause.end_s - pause.start_s == pytest.approx(sim_model.dwell_limit_s, abs=0.05)
+    # The pause is the takes' mean, the dwell saturates where training saturated it: at most the pause's length.
+    assert sim_model.dwell_limit_s <= pause.end_s - pause.start_s + 0.05
     held = _raw_mean(
         sim_model,
         np.full(3, pause.end_s),
@@ -77,3 +78,30 @@ def test_registration_puts_every_take_s_pause_on_the_reference_s(sim_demos) -> N
         np.testing.assert_allclose(at_sites, theirs, atol=1e-9)
         assert mapped[-1] == pytest.approx(ref.arclength_m[-1])
         assert np.all(np.diff(mapped) >= 0.0)
+
+
+def _pauses_s(t: np.ndarray, dwell: np.ndarray) -> list[tuple[float, float]]:
+    # Independent oracle: still runs of at least 0.5 s, from the last moving sample to the last still one.
+    runs, start = [], None
+    for i in range(t.size + 1):
+        still = i < t.size and dwell[i] > 0
+        if still and start is None:
+            start = max(i - 1, 0)
+        elif not still and start is not None:
+            if t[i - 1] - t[start] >= 0.5:
+                runs.append((float(t[start]), float(t[i - 1])))
+            start = None
+    return runs
+
+
+def test_reference_timeline_is_the_takes_mean(sim_model: ForceModel, sim_demos) -> None:
+    prepared = [prepare(d) for d in sim_demos]
+    takes = np.array([_pauses_s(p.t_s, p.dwell_s) for p in prepared])  # (takes, pauses, 2): the takes pair up
+    assert takes.ndim == 3
+    assert takes.shape[1] == len(sim_model.pauses) >= 1
+    model = np.array([(p.start_s, p.end_s) for p in sim_model.pauses])
+    # The takes' own timings differ by far more than the tolerance, so the medoid's timing would not pass.
+    assert np.ptp(takes[:, :, 0], axis=0).max() > 1.0
+    np.testing.assert_allclose(model, takes.mean(axis=0), atol=0.03)
+    assert sim_model.duration_s == pytest.approx(np.mean([p.duration_s for p in prepared]), abs=0.03)
+    assert np.all(np.diff(sim_model.reference_t_s) > 0.0)

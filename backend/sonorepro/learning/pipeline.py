@@ -22,7 +22,7 @@ from sonorepro.learning.gmm import DEFAULT_REG_COVAR, GaussianMixtureParams, fit
 from sonorepro.learning.inputs import DEFAULT_INPUT_KIND, check_input_kind, demo_inputs
 from sonorepro.learning.kmp import KMP
 from sonorepro.learning.model import ForceModel, Pause, library_version
-from sonorepro.learning.preprocessing import DEFAULT_RATE_HZ, PreparedDemonstration, prepare
+from sonorepro.learning.preprocessing import DEFAULT_RATE_HZ, PreparedDemonstration, dwell_time, prepare
 from sonorepro.learning.registration import registered_to
 from sonorepro.learning.softdtw import align_to_reference, medoid_index, pairwise_soft_dtw
 
@@ -95,6 +95,29 @@ class _Trainer:
                 order = np.maximum.accumulate(idx) + np.arange(idx.size) * 1e-9  # strictly increasing for interp
                 self._aligned_time[key] = np.interp(np.arange(d.t_s.size), order, ref_t)
         return self._aligned_time[key]
+
+    def mean_timeline(self, ref: int) -> FloatArray:
+        """The reference's time line (s since contact start, per sample) with its pauses at the demonstrations'
+        mean pause times and its end at their mean duration.
+
+        Replays are judged against future takes at equal time, and the mean timing of the takes is the
+        least-squares timing for a take like them; the medoid's own timing presses at one take's moment. Anchors
+        (contact start, every pause's start and end, the end) are averaged over the demonstrations; between
+        anchors the reference keeps its own pace, stretched linearly. A demonstration whose pauses do not pair
+        with the reference's contributes the reference's anchors scaled to its own duration.
+        """
+        r = self.prepared[ref]
+        ref_pauses = still_segments(r.t_s, r.dwell_s)
+        ref_anchors = _anchors(r.t_s, ref_pauses)
+        demo_anchors = []
+        for d in self.prepared:
+            pauses = still_segments(d.t_s, d.dwell_s)
+            if len(pauses) == len(ref_pauses):
+                demo_anchors.append(_anchors(d.t_s, pauses))
+            else:
+                demo_anchors.append(ref_anchors * (d.duration_s / r.duration_s))
+        mean_anchors = np.mean(demo_anchors, axis=0)
+        return np.asarray(np.interp(r.t_s, ref_anchors, mean_anchors), dtype=float)
 
     def dwell_limit(self, ref: int) -> float:
         """The longest the reference stood still (s): the dwell input saturates there (``inputs``)."""
@@ -266,14 +289,17 @@ def _train(
     s, mean, cov, offset, scale = full[int(c_best)][0]  # the GMM on every demonstration, at the reference
     kmp = KMP(sigma_f, lam, lam_c).fit(s, mean, cov)
     r = prepared[ref]
+    timeline = trainer.mean_timeline(ref)
+    # Dwell recounted on the new time line, saturated where the training inputs saturated (``_Trainer.inputs``).
+    dwell = np.minimum(dwell_time(timeline, r.dwell_s > 0), trainer.dwell_limit(ref))
     model = ForceModel(
         input_kind=input_kind,
         kmp=kmp,
         input_offset=offset,
         input_scale=scale,
-        reference_t_s=r.t_s,
+        reference_t_s=timeline,
         reference_arclength_m=r.arclength_m,
-        reference_dwell_s=r.dwell_s,
+        reference_dwell_s=dwell,
         pauses=[],
         provenance={
             "demo_sha256": [d.sha256 for d in demos],
@@ -304,17 +330,31 @@ def _train(
     return model
 
 
+def still_segments(t_s: FloatArray, dwell_s: FloatArray, min_pause_s: float = MIN_PAUSE_S) -> list[tuple[int, int]]:
+    """Index ranges ``[a, b)`` of the still runs (dwell > 0) lasting at least ``min_pause_s``; ``t_s``, ``dwell_s``
+    shape (n,). A run's pause starts at sample ``a - 1`` (dwell is 0 on the last moving sample), ends at ``b - 1``."""
+    still = np.concatenate([[0], (dwell_s > 0).astype(int), [0]])
+    starts, stops = np.flatnonzero(np.diff(still) == 1), np.flatnonzero(np.diff(still) == -1)
+    return [
+        (int(a), int(b))
+        for a, b in zip(starts, stops, strict=True)
+        if t_s[b - 1] - t_s[max(int(a) - 1, 0)] >= min_pause_s
+    ]
+
+
+def _anchors(t_s: FloatArray, segments: list[tuple[int, int]]) -> FloatArray:
+    """Contact start, each segment's pause start and end, and the end (s), in order."""
+    inner = [t_s[i] for a, b in segments for i in (max(a - 1, 0), b - 1)]
+    return np.asarray([t_s[0], *inner, t_s[-1]], dtype=float)
+
+
 def find_pauses(model: ForceModel, min_pause_s: float = MIN_PAUSE_S) -> list[Pause]:
     """The reference scan's still segments longer than ``min_pause_s``, with the model's peak force in each."""
-    t, dwell = model.reference_t_s, model.reference_dwell_s
-    still = np.concatenate([[0], (dwell > 0).astype(int), [0]])
-    starts, stops = np.flatnonzero(np.diff(still) == 1), np.flatnonzero(np.diff(still) == -1)
+    t = model.reference_t_s
     pauses = []
-    for a, b in zip(starts, stops, strict=True):
-        start_s = float(t[max(int(a) - 1, 0)])  # dwell is 0 on the last moving sample: the pause starts there
-        end_s = float(t[b - 1])
-        if end_s - start_s < min_pause_s:
-            continue
+    for a, b in still_segments(t, model.reference_dwell_s, min_pause_s):
         mean, _ = model.predict_along_reference(t[a:b])
-        pauses.append(Pause(start_s, end_s, float(model.reference_arclength_m[a]), float(mean.max())))
+        pauses.append(
+            Pause(float(t[max(a - 1, 0)]), float(t[b - 1]), float(model.reference_arclength_m[a]), float(mean.max()))
+        )
     return pauses
