@@ -71,6 +71,9 @@ class SimLoopClock:
         return self._world.now_ns()
 
 
+SPIN_NS = 300_000  # the last 0.3 ms of a real-time tick is spun, not slept
+
+
 class RealTimeLoopClock:
     """Paces a loop on the monotonic clock (like ``initPeriod``/``waitPeriod``) and lets the world catch up.
 
@@ -89,13 +92,21 @@ class RealTimeLoopClock:
         return time.monotonic_ns()
 
     def wait_tick(self, tick_start_ns: int) -> None:
-        """Sleep until one period after ``tick_start_ns``, then step the world up to now."""
-        remaining_ns = tick_start_ns + self._period_ns - time.monotonic_ns()
-        if remaining_ns > 0:
-            time.sleep(remaining_ns / NS_PER_S)
-        else:
+        """Step the world up to now, then wait until one period after ``tick_start_ns``.
+
+        The physics runs before the wait so it does not delay the next tick, and the wait sleeps coarsely then
+        spins the last ``SPIN_NS``: ``time.sleep`` alone overshoots by 50-200 us, which is the jitter budget.
+        """
+        deadline_ns = tick_start_ns + self._period_ns
+        self._world.advance_to(min(time.monotonic_ns(), deadline_ns))
+        remaining_ns = deadline_ns - time.monotonic_ns()
+        if remaining_ns <= 0:
             self.overruns += 1
-        self._world.advance_to(time.monotonic_ns())
+            return
+        if remaining_ns > SPIN_NS:
+            time.sleep((remaining_ns - SPIN_NS) / NS_PER_S)
+        while time.monotonic_ns() < deadline_ns:
+            pass
 
     def now_ns(self) -> int:
         """The monotonic clock (ns)."""
