@@ -318,7 +318,9 @@ def test_real_time_loop_clock_runs_the_world_on_the_monotonic_clock(phantom_c):
         t = clock.start_tick()
         robot.servo_pose(here)
         clock.wait_tick(t)
-    # The world is stepped up to the wall clock, on the wall clock's time base (no speed figure is asserted).
+    # wait_tick steps the physics before it waits; the next device call catches the world up to the wall clock,
+    # on the wall clock's time base (no speed figure is asserted).
+    robot.read_state()
     assert world.now_ns() >= before + 4 * 5_000_000 - 1_000_000
     assert world.now_ns() <= time.monotonic_ns()
     with pytest.raises(RuntimeError, match="simulated time"):
