@@ -10,14 +10,15 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Annotated
+from urllib.parse import urlsplit
 
-from fastapi import Depends, Query, Request
+from fastapi import Depends, Query, Request, WebSocket
 from fastapi.security import APIKeyCookie, OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 
 from sonorepro.services import auth
 from sonorepro.services.context import ServerContext
-from sonorepro.services.errors import AuthenticationError, PermissionDeniedError
+from sonorepro.services.errors import AuthenticationError, PermissionDeniedError, ServiceError
 from sonorepro.store.models import ApiToken, Role, TokenKind, User
 
 SESSION_COOKIE = "sonorepro_session"
@@ -121,3 +122,29 @@ def get_page(
 
 
 PageDep = Annotated[PageParams, Depends(get_page)]
+
+
+#: The roles that may watch live telemetry and the live 3D view (patient images): not admins.
+WATCHER_ROLES = frozenset({Role.SONOGRAPHER.value, Role.CLINICIAN.value})
+
+
+def websocket_watcher(context: ServerContext, websocket: WebSocket, db: Session) -> User | None:
+    """The clinical user opening ``websocket``, by bearer token or by session cookie, or None when refused.
+
+    Browsers send cookies on cross-site WebSocket handshakes too, so a cookie is accepted only from our own origin.
+    """
+    header = websocket.headers.get("authorization", "")
+    cookie = websocket.cookies.get(SESSION_COOKIE)
+    try:
+        if header.lower().startswith("bearer "):
+            user, _ = auth.resolve_token(db, context.signing_key, header[7:].strip(), kind=TokenKind.API)
+        elif cookie:
+            origin = websocket.headers.get("origin")
+            if origin is None or urlsplit(origin).netloc != websocket.headers.get("host"):
+                return None
+            user, _ = auth.resolve_token(db, context.signing_key, cookie, kind=TokenKind.SESSION)
+        else:
+            return None
+    except ServiceError:
+        return None
+    return user if user.role in WATCHER_ROLES else None

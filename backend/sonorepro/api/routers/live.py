@@ -12,24 +12,20 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from typing import Any
-from urllib.parse import urlsplit
 
 import httpx
 from fastapi import APIRouter, Request, Response, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from sonorepro.api.deps import SESSION_COOKIE, ClinicalUser
-from sonorepro.services import auth
+from sonorepro.api.deps import ClinicalUser, websocket_watcher
 from sonorepro.services.context import ServerContext
-from sonorepro.services.errors import ServiceError, UnavailableError
-from sonorepro.store.models import Role, TokenKind
+from sonorepro.services.errors import UnavailableError
 
 router = APIRouter(prefix="/live", tags=["live"])
 POLICY_VIOLATION = 1008
 TRY_AGAIN_LATER = 1013
 #: viser's client speaks one versioned subprotocol, e.g. "viser-v1.1.1".
 SUBPROTOCOL_PREFIX = "viser-v"
-WATCHERS = {Role.SONOGRAPHER.value, Role.CLINICIAN.value}
 
 
 def _live_url(app: Any) -> str:
@@ -53,23 +49,9 @@ async def live_http(path: str, request: Request, user: ClinicalUser) -> Response
 
 
 def _may_watch(context: ServerContext, websocket: WebSocket) -> bool:
-    """A clinical user, by bearer token or by session cookie on our own origin (cookies ride cross-site too)."""
-    header = websocket.headers.get("authorization", "")
-    cookie = websocket.cookies.get(SESSION_COOKIE)
+    """A clinical user, by bearer token or by session cookie on our own origin."""
     with context.sessions() as db:
-        try:
-            if header.lower().startswith("bearer "):
-                user, _ = auth.resolve_token(db, context.signing_key, header[7:].strip(), kind=TokenKind.API)
-            elif cookie:
-                origin = websocket.headers.get("origin")
-                if origin is None or urlsplit(origin).netloc != websocket.headers.get("host"):
-                    return False
-                user, _ = auth.resolve_token(db, context.signing_key, cookie, kind=TokenKind.SESSION)
-            else:
-                return False
-        except ServiceError:
-            return False
-    return user.role in WATCHERS
+        return websocket_watcher(context, websocket, db) is not None
 
 
 async def _pump_to_upstream(websocket: WebSocket, upstream: Any) -> None:

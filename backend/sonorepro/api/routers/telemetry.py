@@ -5,18 +5,17 @@ from __future__ import annotations
 import asyncio
 import uuid
 from collections.abc import Callable
-from urllib.parse import urlsplit
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from sonorepro.api.deps import SESSION_COOKIE
-from sonorepro.services import auth, recordings, scans
+from sonorepro.api.deps import websocket_watcher
+from sonorepro.services import recordings, scans
 from sonorepro.services.context import ServerContext
 from sonorepro.services.errors import ServiceError
 from sonorepro.services.telemetry import TelemetryHub, status_message
-from sonorepro.store.models import RecordingStatus, Role, ScanStatus, TokenKind
+from sonorepro.store.models import RecordingStatus, ScanStatus
 
 router = APIRouter(tags=["scans"])
 FINAL = {
@@ -33,22 +32,10 @@ StatusOf = Callable[[Session], str]
 
 def _authorise(context: ServerContext, websocket: WebSocket, status_of: StatusOf) -> str | None:
     """The watched object's status if the caller may watch it (clinical roles), else None."""
-    header = websocket.headers.get("authorization", "")
-    cookie = websocket.cookies.get(SESSION_COOKIE)
     with context.sessions() as db:
+        if websocket_watcher(context, websocket, db) is None:
+            return None
         try:
-            if header.lower().startswith("bearer "):
-                user, _ = auth.resolve_token(db, context.signing_key, header[7:].strip(), kind=TokenKind.API)
-            elif cookie:
-                # Browsers send cookies on cross-site WebSocket handshakes: accept only our own origin.
-                origin = websocket.headers.get("origin")
-                if origin is None or urlsplit(origin).netloc != websocket.headers.get("host"):
-                    return None
-                user, _ = auth.resolve_token(db, context.signing_key, cookie, kind=TokenKind.SESSION)
-            else:
-                return None
-            if user.role not in (Role.SONOGRAPHER.value, Role.CLINICIAN.value):
-                return None
             return status_of(db)
         except ServiceError:
             return None
