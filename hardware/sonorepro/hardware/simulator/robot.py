@@ -172,15 +172,7 @@ class SimulatedRobot:
         self._world = world
         self.config = config
         self.kinematics = Ur5eKinematics(config.tcp_offset_m)
-        self._noise = ForceTorqueNoise(
-            rng,
-            force_sd_n=config.force_sd_n,
-            torque_sd_nm=config.torque_sd_nm,
-            initial_bias_sd_n=config.initial_bias_sd_n,
-            initial_bias_sd_nm=config.initial_bias_sd_nm,
-            drift_n_per_sqrt_s=config.drift_n_per_sqrt_s,
-            drift_nm_per_sqrt_s=config.drift_nm_per_sqrt_s,
-        )
+        self._noise = ForceTorqueNoise.from_config(rng, config)
         self._low = np.asarray(config.workspace_low_m, dtype=float)
         self._high = np.asarray(config.workspace_high_m, dtype=float)
         self._box = (self._low.tolist(), self._high.tolist())  # the same box as floats, for servo_pose

@@ -12,7 +12,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Generic, TypeVar
+from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +37,23 @@ SampleT = TypeVar("SampleT")
 _NOISE_BLOCK = 1024
 
 
+class NoiseSettings(Protocol):
+    """The noise fields a device configuration carries (``RobotConfig``, ``WrenchSensorConfig``)."""
+
+    @property
+    def force_sd_n(self) -> float: ...
+    @property
+    def torque_sd_nm(self) -> float: ...
+    @property
+    def initial_bias_sd_n(self) -> float: ...
+    @property
+    def initial_bias_sd_nm(self) -> float: ...
+    @property
+    def drift_n_per_sqrt_s(self) -> float: ...
+    @property
+    def drift_nm_per_sqrt_s(self) -> float: ...
+
+
 class ForceTorqueNoise:
     """Additive error of a force/torque sensor: white noise plus a bias that drifts as a slow random walk.
 
@@ -52,6 +69,19 @@ class ForceTorqueNoise:
         Random-walk intensity of the bias (N/sqrt(s), N·m/sqrt(s)): after ``t`` seconds the bias has moved by
         about ``drift * sqrt(t)`` per axis.
     """
+
+    @classmethod
+    def from_config(cls, rng: np.random.Generator, config: NoiseSettings) -> ForceTorqueNoise:
+        """The noise a device configuration describes."""
+        return cls(
+            rng,
+            force_sd_n=config.force_sd_n,
+            torque_sd_nm=config.torque_sd_nm,
+            initial_bias_sd_n=config.initial_bias_sd_n,
+            initial_bias_sd_nm=config.initial_bias_sd_nm,
+            drift_n_per_sqrt_s=config.drift_n_per_sqrt_s,
+            drift_nm_per_sqrt_s=config.drift_nm_per_sqrt_s,
+        )
 
     def __init__(
         self,
@@ -207,15 +237,7 @@ class SimulatedWrenchSensor(_BufferedDevice[WrenchSample]):
 
     def __init__(self, rng: np.random.Generator, sync: Callable[[], None], config: WrenchSensorConfig) -> None:
         super().__init__("wrench sensor", config.capacity, sync)
-        self._noise = ForceTorqueNoise(
-            rng,
-            force_sd_n=config.force_sd_n,
-            torque_sd_nm=config.torque_sd_nm,
-            initial_bias_sd_n=config.initial_bias_sd_n,
-            initial_bias_sd_nm=config.initial_bias_sd_nm,
-            drift_n_per_sqrt_s=config.drift_n_per_sqrt_s,
-            drift_nm_per_sqrt_s=config.drift_nm_per_sqrt_s,
-        )
+        self._noise = ForceTorqueNoise.from_config(rng, config)
 
     @property
     def bias(self) -> FloatArray:
