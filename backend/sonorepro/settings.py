@@ -73,6 +73,10 @@ class Settings(BaseSettings):
     # machine); paced to the wall clock it needs a core free enough to hold the 2 ms control period, else the
     # watchdog stops it for missed deadlines, exactly as it would stop a real robot.
     sim_realtime: bool = Field(default=False, description="Pace simulated scans to the wall clock.")
+    # A take ends when the operator presses stop; a forgotten one must not record forever.
+    recording_idle_limit_s: float = Field(
+        default=120.0, gt=0, description="How long a simulated live take keeps recording after the sweep is done."
+    )
     # Issue 6 asks for at least 15 ultrasound frames per second in the browser.
     telemetry_image_hz: float = Field(default=15.0, gt=0, description="Ultrasound frames per second sent to browsers.")
     live_view: bool = Field(default=True, description="Run the live 3D view (viser on 127.0.0.1, reached via /live).")

@@ -50,7 +50,7 @@ export interface AuditEntry {
 export type Telemetry =
   | { type: "state"; t_s?: number; contact_force_n?: number; target_force_n?: number; target_std_n?: number;
       progress?: number; position_m?: number[]; orientation_wxyz?: number[];
-      force_n?: number; tracking_valid?: boolean; contact?: boolean; elapsed_s?: number }
+      force_n?: number; tracking_valid?: boolean; contact?: boolean; elapsed_s?: number; phase?: string }
   | { type: "image"; t_s: number; jpeg_base64: string; mm_per_pixel: [number, number] }
   | { type: "status"; status: string; detail: string };
 

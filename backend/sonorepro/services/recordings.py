@@ -6,7 +6,9 @@ performs the take in a :class:`~sonorepro.hardware.simulator.world.SimWorld` of 
 every sensor into a ``sonorepro.recording.RecordingWriter``. The writer handed to the take is a tee: it also
 sends force, tracking and thinned ultrasound frames to the session's :class:`TelemetryHub`, and it is where a
 stop takes effect (the take drains its sensors every 20 ms of simulated time; the next drain after a stop
-request ends the take, and the file is closed properly).
+request ends the take, and the file is closed properly). Like a real take it ends when the operator stops it:
+after the sweep the hand holds the probe in the air and the sensors keep streaming, for at most
+``Settings.recording_idle_limit_s``, after which the take ends by itself.
 
 A robot holds one scan or one recording at a time (:class:`~sonorepro.services.robots.RobotReservations`,
 shared with the scan manager). Keeping a stopped recording stores it exactly like an upload
@@ -66,6 +68,7 @@ class _LiveTake:
         self._stop = stop
         self._first_ns: int | None = None
         self._tracking_valid = False
+        self._phase = ""
         self.last_ns = 0
 
     def _seen(self, t_ns: int) -> None:
@@ -88,6 +91,7 @@ class _LiveTake:
                 "contact": contact_force > CONTACT_N,
                 "tracking_valid": self._tracking_valid,
                 "elapsed_s": (t_ns - self._first_ns) / 1e9,
+                "phase": self._phase,  # "done" once the sweep is over: the page asks for stop
             }
         )
 
@@ -103,6 +107,8 @@ class _LiveTake:
 
     def write_event(self, t_ns: int, kind: str, data: Mapping[str, Any]) -> None:
         self._writer.write_event(t_ns, kind, data)
+        if kind == "phase":
+            self._phase = str(data.get("phase", ""))
 
 
 def recording_quality(path: Path, force_limit_n: float) -> dict[str, Any]:
@@ -272,7 +278,12 @@ class RecordingManager:
         with RecordingWriter(path, metadata) as writer:
             take = _LiveTake(writer, hub, stop)
             try:
-                result = perform_take(world, plan, take)  # type: ignore[arg-type]
+                result = perform_take(
+                    world,
+                    plan,
+                    take,  # type: ignore[arg-type]
+                    linger_s=self.settings.recording_idle_limit_s,
+                )
             except _StopRequested:
                 # After every sample written so far: event times must not go backwards in the file.
                 writer.write_event(max(world.now_ns(), take.last_ns + 1), "stopped", {"by": "user"})

@@ -123,6 +123,11 @@ export function liveRecorder(patientId: string, onKept: (demo: Demonstration) =>
         const f = m.force_n ?? m.contact_force_n ?? null;
         plot.push(m.elapsed_s ?? m.t_s ?? 0, f, null, null);
         elapsed.textContent = fmt(m.elapsed_s ?? m.t_s, 1, "s");
+        if (m.phase === "done" && !stopping && !state.classList.contains("state-done")) {
+          // The simulated sonographer lifted the probe: the take goes on (as a real one would) until STOP.
+          state.classList.add("state-done");
+          state.textContent = `Sweep done · press STOP to end the take`;
+        }
         replace(quality,
           check(Boolean(m.contact), "Contact", m.contact ? "probe on the skin" : "no contact", "q-contact"),
           check(f !== null && f >= FORCE_MIN_N && f <= FORCE_MAX_N, "Force in range", `${fmt(f, 1, "N")} (${FORCE_MIN_N}–${FORCE_MAX_N} N)`, "q-force"),

@@ -132,6 +132,23 @@ def test_a_thrombosed_vein_does_not_collapse_and_the_hand_gives_up_at_its_maximu
     assert -recording.wrench.force[:, 2].min() == pytest.approx(compression.peak_force_n, abs=0.6)
 
 
+def test_a_lingering_take_keeps_streaming_with_the_probe_in_the_air(tmp_path, phantom_c):
+    # A live take ends at the operator's stop, not when the hand is done: the sensors go on, nothing touches.
+    plan = plan_take("standard", phantom_c, np.random.default_rng(2))
+    short = dataclasses.replace(plan, path_length_m=0.01)
+    with RecordingWriter(tmp_path / "t.mcap", {"kind": "demonstration", "patient": "sim-test"}) as writer:
+        result = perform_take(SimWorld(phantom_c, seed=1), short, writer, images=False, linger_s=1.5)
+    recording = read_recording(tmp_path / "t.mcap")
+    done_ns = next(e.t_ns for e in recording.events if e.kind == "phase" and e.data["phase"] == "done")
+    lingered = recording.wrench.t_ns > done_ns
+    assert (recording.wrench.t_ns[-1] - done_ns) / 1e9 == pytest.approx(1.5, abs=0.03)
+    assert np.abs(recording.wrench.force[lingered, 2]).max() < 0.5  # sensor noise only: the probe is in the air
+    assert (recording.pose.t_ns[-1] - done_ns) / 1e9 == pytest.approx(1.5, abs=0.03)
+    assert result.duration_s > result.contact_end_s + 1.5
+    with pytest.raises(SonographerError, match="linger_s"):
+        perform_take(SimWorld(phantom_c, seed=1), short, writer, images=False, linger_s=-1.0)
+
+
 def test_bad_requests_are_refused_clearly(tmp_path, phantom_c):
     with pytest.raises(SonographerError, match="unknown scenario"):
         record_demonstrations("tap-dance", phantom_c, 1, tmp_path)

@@ -109,6 +109,25 @@ def test_a_take_is_watched_stopped_and_kept_like_an_upload(server: Server) -> No
     assert set(actions) == {"recording.start", "recording.stop", "recording.stopped", "recording.keep"}
 
 
+def test_a_take_whose_sweep_is_done_records_until_it_is_stopped(server: Server) -> None:
+    # Like a real take: the simulated sonographer lifts off, says so, and the take waits for the operator's stop.
+    patient = server.new_patient("sonographer")
+    started = _start(server, patient, scenario="standard", seed=4)
+    url = f"/api/v1/recordings/{started['id']}/telemetry"
+    with server.client.websocket_connect(url, headers=server.auth("sonographer")) as socket:
+        while True:
+            message = socket.receive_json()
+            assert not (message["type"] == "status" and message["status"] in FINAL), message
+            if message["type"] == "state" and message["phase"] == "done":
+                break
+    running = server.client.get(f"/api/v1/recordings/{started['id']}", headers=server.auth("sonographer"))
+    assert running.json()["status"] == "running"
+    stopped = server.client.post(f"/api/v1/recordings/{started['id']}/stop", headers=server.auth("sonographer"))
+    assert stopped.json()["status"] == "stopped"
+    assert stopped.json()["quality"]["contact"]
+    server.client.post(f"/api/v1/recordings/{started['id']}/discard", headers=server.auth("sonographer"))
+
+
 def test_a_discarded_take_leaves_no_file_and_frees_the_robot(server: Server) -> None:
     patient = server.new_patient("clinician")
     started = _start(server, patient, role="clinician", scenario="compression", seed=1)

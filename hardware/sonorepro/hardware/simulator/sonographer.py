@@ -443,18 +443,29 @@ class _TakeRecorder:
                 self._seen(f.t_ns)
 
 
-def perform_take(world: SimWorld, plan: TakePlan, writer: RecordingWriter, *, images: bool = True) -> TakeResult:
+def perform_take(
+    world: SimWorld, plan: TakePlan, writer: RecordingWriter, *, images: bool = True, linger_s: float = 0.0
+) -> TakeResult:
     """Run one take on ``world`` (hand-held mode), streaming every sensor into ``writer``.
+
+    Parameters
+    ----------
+    linger_s
+        How long the sensors keep streaming after the probe is lifted, with the probe held still in the air. A live
+        recording passes its idle limit here: like a real take it ends when the operator presses stop (the writer
+        raises at its next drain), not when the hand happens to finish.
 
     Returns
     -------
     TakeResult
     """
+    if not math.isfinite(linger_s) or linger_s < 0.0:
+        raise SonographerError(f"linger_s must be a finite number of seconds >= 0, got {linger_s!r}")
     recorder = _TakeRecorder(world, writer, images=images, keep_for_csv=False)
-    return _run(world, plan, recorder)
+    return _run(world, plan, recorder, linger_s=linger_s)
 
 
-def _run(world: SimWorld, plan: TakePlan, recorder: _TakeRecorder) -> TakeResult:
+def _run(world: SimWorld, plan: TakePlan, recorder: _TakeRecorder, *, linger_s: float = 0.0) -> TakeResult:
     world.wrench_sensor.connect()
     world.tracker.connect()
     if recorder.images:
@@ -480,6 +491,11 @@ def _run(world: SimWorld, plan: TakePlan, recorder: _TakeRecorder) -> TakeResult
     recorder.drain()
     for t_ns, phase in hand.phase_changes[written_phases:]:
         recorder.writer.write_event(t_ns, "phase", {"phase": phase})
+    for tick in range(1, round(linger_s / _DT_S) + 1):  # the probe held in the air, sensors still streaming
+        world.advance(_DT_S)
+        if tick % _DRAIN_EVERY_TICKS == 0:
+            recorder.drain()
+    recorder.drain()
     first = recorder.first_ns if recorder.first_ns is not None else world.now_ns()
     last = recorder.last_ns if recorder.last_ns is not None else world.now_ns()
     start = hand.contact_start_ns if hand.contact_start_ns is not None else first
