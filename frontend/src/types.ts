@@ -59,7 +59,7 @@ export const FINAL_SCAN_STATUSES = new Set(["completed", "aborted", "failed"]);
 /** GET /demonstrations/{id}/trace (times in s since the take's start, force in N). */
 export interface DemoTrace { t_s: number[]; force_n: number[]; contact_start_s: number; duration_s: number }
 export interface ForceSeries { id: string; t_s: number[]; force_n: number[] }
-export interface Pause { start_s: number; end_s: number; at_mm: number; peak_force_n: number }
+export interface Pause { start_s: number; end_s: number; at_mm: number; peak_force_n: number; compression: boolean }
 /** GET /models/{id}/profile: the prediction a scan with these options would follow. */
 export interface ModelProfile {
   t_s: number[]; mean_n: number[]; std_n: number[]; arclength_m: number[]; pauses: Pause[];

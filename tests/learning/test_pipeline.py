@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import zipfile
 from pathlib import Path
@@ -12,8 +13,10 @@ import pytest
 from sonorepro.learning import (
     ForceModel,
     ModelFormatError,
+    Pause,
     SearchGrid,
     cap_force,
+    compression_pauses,
     contact_level,
     evaluate_model,
     scale_compression,
@@ -46,6 +49,19 @@ def test_model_learns_the_compressions(model: ForceModel, compression_demos) -> 
     assert prov["hyperparameters"]["length_scale"] in SMALL_GRID.length_scales
     assert 30 <= prov["hyperparameters"]["n_reference_points"] <= 180
     assert 0.0 < prov["cv_rmse_n"] < 6.0
+
+
+def test_a_stand_still_is_a_pause_but_not_a_compression(model: ForceModel) -> None:
+    # The compressions are compression sites; a rest at contact level (settling at contact start) is not one.
+    sites = compression_pauses(model)
+    assert [p.start_s for p in sites] == [p.start_s for p in model.pauses if p.peak_force_n > 15.0]
+    rest = copy.deepcopy(model)
+    level = contact_level(model)
+    rest.pauses = [Pause(0.0, 0.6, 0.0, level + 1.0), *model.pauses]
+    assert compression_pauses(rest) == sites
+    assert compression_pauses(rest, margin_n=0.5)[0].start_s == 0.0
+    with pytest.raises(ValueError, match="margin_n"):
+        compression_pauses(model, margin_n=0.0)
 
 
 def test_single_point_query_matches_batch(model: ForceModel) -> None:

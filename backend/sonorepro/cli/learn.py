@@ -49,7 +49,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train on ``args.demos`` and save to ``args.out``; exit code 2 on bad input."""
-    from sonorepro.learning import LearningError, load_demonstration, train_force_model
+    from sonorepro.learning import LearningError, compression_pauses, load_demonstration, train_force_model
 
     report = progress_to_stderr("learn")
     try:
@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
                 "duration_s": model.duration_s,
                 "path_length_m": model.path_length_m,
                 "pauses": len(model.pauses),
+                "compression_sites": len(compression_pauses(model)),
                 "hyperparameters": model.provenance["hyperparameters"],
                 "cv_rmse_n": model.provenance["cv_rmse_n"],
             }

@@ -10,11 +10,18 @@ from sonorepro.learning.evaluation import Evaluation, evaluate_model
 from sonorepro.learning.gmm import GaussianMixtureParams, fit_gmm, gmr
 from sonorepro.learning.inputs import DEFAULT_INPUT_KIND, INPUT_KINDS
 from sonorepro.learning.kmp import KMP, rbf_kernel
-from sonorepro.learning.model import FORMAT_VERSION, ForceModel, Pause
+from sonorepro.learning.model import (
+    COMPRESSION_MARGIN_N,
+    FORMAT_VERSION,
+    ForceModel,
+    Pause,
+    compression_pauses,
+    contact_level,
+)
 from sonorepro.learning.pipeline import SearchGrid, train_force_model
 from sonorepro.learning.preprocessing import PreparedDemonstration, contact_interval, lowpass, prepare
 from sonorepro.learning.registration import registered_arclength
-from sonorepro.learning.shaping import cap_force, contact_level, scale_compression, with_endpoints
+from sonorepro.learning.shaping import cap_force, scale_compression, with_endpoints
 from sonorepro.learning.softdtw import (
     align_set,
     align_to_reference,
@@ -27,6 +34,7 @@ from sonorepro.learning.softdtw import (
 
 __all__ = [
     "COLECT_HEADER",
+    "COMPRESSION_MARGIN_N",
     "DEFAULT_INPUT_KIND",
     "FORMAT_VERSION",
     "INPUT_KINDS",
@@ -45,6 +53,7 @@ __all__ = [
     "align_set",
     "align_to_reference",
     "cap_force",
+    "compression_pauses",
     "contact_interval",
     "contact_level",
     "evaluate_model",

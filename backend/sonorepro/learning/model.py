@@ -33,6 +33,10 @@ FloatArray = NDArray[np.float64]
 
 FORMAT_NAME = "sonorepro.force_model"
 FORMAT_VERSION = 1
+#: A pause is a compression when the model's force there rises at least this far above its contact level (N): the
+#: margin the metrics' compression finder uses (``sonorepro.metrics.phases.MIN_MARGIN_N``), so the model review and
+#: the scan report agree on what a compression is.
+COMPRESSION_MARGIN_N = 3.0
 _ARRAYS = (
     "kmp_inputs",
     "kmp_means",
@@ -47,8 +51,9 @@ _ARRAYS = (
 
 @dataclass(frozen=True)
 class Pause:
-    """Where the reference scan stood still (a compression): from ``start_s`` to ``end_s`` after contact start,
-    at arc length ``at_m``, with the model's largest force there ``peak_force_n``."""
+    """Where the reference scan stood still: from ``start_s`` to ``end_s`` after contact start, at arc length
+    ``at_m``, with the model's largest force there ``peak_force_n``. Most pauses are compressions; a stand-still
+    without one (settling at contact start, a hesitation) is a pause too, see ``compression_pauses``."""
 
     start_s: float
     end_s: float
@@ -270,3 +275,27 @@ class ForceModel:
             )
         except (KeyError, TypeError, ValueError, np.linalg.LinAlgError) as exc:
             raise ModelFormatError(f"{path}: the model file is inconsistent ({exc}); re-train the model") from exc
+
+
+def contact_level(model: ForceModel) -> float:
+    """The model's contact force outside the pauses (N): the median of its predicted mean there."""
+    t = np.linspace(0.0, model.duration_s, 400)
+    outside = np.ones(t.size, dtype=bool)
+    for p in model.pauses:
+        outside &= (t < p.start_s) | (t > p.end_s)
+    mean, _ = model.predict_along_reference(t[outside] if outside.any() else t)
+    return float(np.median(mean))
+
+
+def compression_pauses(model: ForceModel, margin_n: float = COMPRESSION_MARGIN_N) -> list[Pause]:
+    """The pauses where the force rises at least ``margin_n`` above ``contact_level``: the compression sites.
+
+    A stand-still at contact start or a hesitation mid-scan is a pause of the reference timeline (the robot stands
+    still there as the sonographer did) but not a compression, and must not be shown or judged as one.
+    """
+    if not (np.isfinite(margin_n) and margin_n > 0.0):
+        raise ValueError(f"margin_n must be a positive force in N, got {margin_n!r}")
+    if not model.pauses:
+        return []
+    level = contact_level(model)
+    return [p for p in model.pauses if p.peak_force_n >= level + margin_n]

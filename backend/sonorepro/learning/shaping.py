@@ -7,7 +7,7 @@ import copy
 
 import numpy as np
 
-from sonorepro.learning.model import ForceModel, Pause
+from sonorepro.learning.model import ForceModel, Pause, contact_level
 
 #: Variance (N²) of a start/end point: small, so the model passes through it.
 ENDPOINT_VARIANCE_N2 = 1e-3
@@ -33,16 +33,6 @@ def cap_force(model: ForceModel, cap_n: float = PAPER_FORCE_CAP_N) -> ForceModel
     new = model.with_reference_points(means, force_cap_n=float(cap_n))
     new.pauses = _reshaped_pauses(new)
     return new
-
-
-def contact_level(model: ForceModel) -> float:
-    """The model's contact force outside the pauses (N): the median of its reference means there."""
-    t = np.linspace(0.0, model.duration_s, 400)
-    outside = np.ones(t.size, dtype=bool)
-    for p in model.pauses:
-        outside &= (t < p.start_s) | (t > p.end_s)
-    mean, _ = model.predict_along_reference(t[outside] if outside.any() else t)
-    return float(np.median(mean))
 
 
 def scale_compression(model: ForceModel, factor: float) -> ForceModel:

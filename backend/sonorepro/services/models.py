@@ -146,7 +146,7 @@ def _set_model(runtime: JobRuntime, model_id: uuid.UUID, **values: Any) -> None:
 
 def _train(context: JobContext, payload: dict[str, Any]) -> dict[str, Any]:
     """The training job: read the demonstrations from the blob store, train, store the artefact."""
-    from sonorepro.learning import load_demonstration, train_force_model
+    from sonorepro.learning import compression_pauses, load_demonstration, train_force_model
 
     runtime = context.runtime
     model_id = uuid.UUID(payload["model_id"])
@@ -184,6 +184,7 @@ def _train(context: JobContext, payload: dict[str, Any]) -> dict[str, Any]:
             "duration_s": force_model.duration_s,
             "path_length_m": force_model.path_length_m,
             "pauses": len(force_model.pauses),
+            "compression_sites": len(compression_pauses(force_model)),
             "provenance": force_model.provenance,
         }
     )

@@ -110,7 +110,7 @@ def model_profile(
     InvalidInputError
         Options outside what a scan accepts.
     """
-    from sonorepro.learning.model import ForceModel
+    from sonorepro.learning.model import ForceModel, compression_pauses
 
     check_shaping(shaping, force_limit_n)
     row = get_model(db, model_id)
@@ -119,19 +119,28 @@ def model_profile(
     scratch_dir.mkdir(parents=True, exist_ok=True)
     demos = [d for d in row.demonstrations if d.status == DemonstrationStatus.APPROVED.value]
     with tempfile.TemporaryDirectory(dir=scratch_dir) as tmp:
-        model = shape_model(ForceModel.load(blobs.copy_to(row.artefact_sha256, Path(tmp) / "model.npz")), shaping)
+        trained = ForceModel.load(blobs.copy_to(row.artefact_sha256, Path(tmp) / "model.npz"))
+        model = shape_model(trained, shaping)
         curves = demonstration_curves(blobs, demos, Path(tmp), points=points)
     t = np.linspace(0.0, float(model.duration_s), points)
     mean, var = model.predict_along_reference(t)
     arclength, _ = model.reference_state(t)
     cv = (row.metrics or {}).get("provenance", {}).get("cv_rmse_n")
+    # Judged on the trained model: scaling a compression down to nothing does not turn its site into a stand-still.
+    compressions = {p.start_s for p in compression_pauses(trained)}
     return {
         "t_s": t.tolist(),
         "mean_n": np.asarray(mean, dtype=float).tolist(),
         "std_n": np.sqrt(np.maximum(np.asarray(var, dtype=float), 0.0)).tolist(),
         "arclength_m": np.asarray(arclength, dtype=float).tolist(),
         "pauses": [
-            {"start_s": p.start_s, "end_s": p.end_s, "at_mm": 1000.0 * p.at_m, "peak_force_n": p.peak_force_n}
+            {
+                "start_s": p.start_s,
+                "end_s": p.end_s,
+                "at_mm": 1000.0 * p.at_m,
+                "peak_force_n": p.peak_force_n,
+                "compression": p.start_s in compressions,
+            }
             for p in model.pauses
         ],
         "cap_n": shaping.cap_n,

@@ -58,7 +58,7 @@ export const modelView: View = async ({ user, params, query, main }) => {
           ["Input", String(m.input_kind ?? "–")],
           ["Reference duration", fmt(m.duration_s, 1, "s")],
           ["Path length", fmt(typeof m.path_length_m === "number" ? m.path_length_m * 1000 : null, 0, "mm")],
-          ["Compression sites", String(m.pauses ?? "–")],
+          ["Compression sites", String(m.compression_sites ?? "–")],
           ["Cross-validated error", fmt(cvError(m), 2, "N")],
           ["Inter-subject", model.inter_subject ? "yes" : "no"],
         ]),

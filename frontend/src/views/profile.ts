@@ -22,7 +22,8 @@ export function profileSpec(p: ModelProfile): ChartSpec {
       ...p.demonstrations.map((d) => ({ label: "approved demonstrations", t: d.t_s, y: d.force_n, colour: COLOURS.demo, width: 1 })),
       { label: "predicted", t: p.t_s, y: p.mean_n, colour: COLOURS.target, width: 2.5 },
     ],
-    spans: p.pauses.map((s) => ({ start: s.start_s, end: s.end_s, label: `${s.at_mm.toFixed(0)} mm` })),
+    // Only compressions are shaded: a stand-still (settling at contact start) is not a site to judge.
+    spans: p.pauses.filter((s) => s.compression).map((s) => ({ start: s.start_s, end: s.end_s, label: `${s.at_mm.toFixed(0)} mm` })),
   };
 }
 
@@ -67,9 +68,11 @@ export async function profilePanel(model: ForceModel, initial: ReplayOptions, on
       replace(facts,
         h("dt", {}, "Cross-validated error"), h("dd", { id: "cv-error" }, fmt(p.cv_rmse_n, 2, "N")),
         h("dt", {}, "Peak predicted force"), h("dd", {}, h("span", { id: "peak-force" }, fmt(peak, 1, "N")), h("span", { class: "muted small" }, ` (+2σ: ${fmt(peakBand, 1, "N")})`)),
-        h("dt", {}, "Compression sites"), h("dd", {}, String(p.pauses.length)),
+        h("dt", {}, "Compression sites"), h("dd", { id: "compression-count" }, String(p.pauses.filter((s) => s.compression).length)),
         h("dt", {}, "Options"), h("dd", { id: "options-applied" }, describeOptions({ capN: p.cap_n, compressionScale: p.compression_scale })));
-      replace(sites, p.pauses.map((s) => h("li", {}, `Compression at ${fmt(s.at_mm, 0, "mm")}: ${fmt(s.start_s, 1)}–${fmt(s.end_s, 1, "s")}, peak ${fmt(s.peak_force_n, 1, "N")}`)));
+      replace(sites, p.pauses.map((s) => s.compression
+        ? h("li", { class: "site-compression" }, `Compression at ${fmt(s.at_mm, 0, "mm")}: ${fmt(s.start_s, 1)}–${fmt(s.end_s, 1, "s")}, peak ${fmt(s.peak_force_n, 1, "N")}`)
+        : h("li", { class: "site-still muted" }, `Stand-still at ${fmt(s.at_mm, 0, "mm")} (${fmt(s.start_s, 1)}–${fmt(s.end_s, 1, "s")}, ${fmt(s.peak_force_n, 1, "N")}): the probe rests as demonstrated, no compression`)));
       status.textContent = `Shown: the profile a scan with ${describeOptions(parsed)} would follow. Nothing moves until you start a scan.`;
       onOptions(parsed);
     } catch (error) {

@@ -211,6 +211,12 @@ def test_the_profile_is_the_model_along_its_reference_and_respects_the_cap(train
     assert body["compression_scale"] == 1.0
     peak = max(body["mean_n"])
     assert peak > 12.0  # the demonstrations press to about 20 N: a 12 N cap has something to cut
+    # Every pause is marked as the model judges it: compressions shaded in the review, stand-stills not (these
+    # synthetic takes press while sliding, so their pauses, if any, are rests: tests/learning covers both kinds).
+    from sonorepro.learning import compression_pauses
+
+    flagged = [p["start_s"] for p in body["pauses"] if p["compression"]]
+    assert flagged == [p.start_s for p in compression_pauses(model)]  # type: ignore[arg-type]
 
     capped = server.client.get(f"/api/v1/models/{model_id}/profile?points=200&cap_n=12", headers=server.auth("admin"))
     assert capped.status_code == 200, capped.text

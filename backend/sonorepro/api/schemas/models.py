@@ -56,10 +56,13 @@ class JobPublic(PublicModel):
 
 
 class ProfilePause(BaseModel):
+    """Where the reference stands still; ``compression`` false for a stand-still without a press (contact start)."""
+
     start_s: float
     end_s: float
     at_mm: float
     peak_force_n: float
+    compression: bool
 
 
 class ModelProfile(BaseModel):
