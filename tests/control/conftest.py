@@ -37,6 +37,7 @@ class Faults:
     freeze_at_s: float | None = None  # the wrench repeats its last value from then on (t_ns still advances)
     stale_at_s: float | None = None  # the whole state stops updating from then on
     late_ticks_at_s: float | None = None  # every tick from then on overruns by a period
+    late_ticks_until_s: float | None = None  # ... until then (None: to the end)
     push_at_s: float | None = None  # the patient pushes the probe back with push_n from then on, while touching
     push_n: float = 0.0
     push_rate_n_s: float = math.inf  # how fast the push builds up
@@ -116,7 +117,8 @@ class _LateClock:
 
     def wait_tick(self, tick_start_ns: int) -> None:
         self._clock.wait_tick(tick_start_ns)
-        if self._robot._due(self._robot.faults.late_ticks_at_s):
+        faults = self._robot.faults
+        if self._robot._due(faults.late_ticks_at_s) and not self._robot._due(faults.late_ticks_until_s):
             self._robot.world.advance(self.period_s)
 
     def now_ns(self) -> int:

@@ -169,3 +169,21 @@ def test_variance_softening_slows_force_tracking_where_demonstrations_disagree(k
     swing_plain = np.std(np.diff(plain.column("commanded_position")[-600:, 2]))
     swing_soft = np.std(np.diff(soft.column("commanded_position")[-600:, 2]))
     assert swing_soft < 0.8 * swing_plain  # measured 0.60 at seed 5
+
+
+def test_late_ticks_slow_a_streamed_move_instead_of_making_the_robot_sprint(kit, world_with, plan_for) -> None:
+    # Three ticks overrun by a period while the arm moves to the start (fewer than the watchdog's five in a row):
+    # the move's targets still advance one period per tick, so the commanded speed never exceeds the move speed.
+    world = world_with(home_above_m=0.06)
+    t0_ns, late_s = world.now_ns(), world.elapsed_s + 0.3
+    config = ControlConfig(safety=QUICK_RETRACT)
+    robot = kit.FaultyRobot(world, kit.Faults(late_ticks_at_s=late_s, late_ticks_until_s=late_s + 0.011))
+    recorder = kit.MemoryRecorder()
+    result = run_scan(robot, ConstantProfile(6.0, 1.0, 0.01), plan_for(world, 0.01), config, writer=recorder)
+    assert result.status == "completed", result.safety_events
+    window = [(t, p.position) for t, p in robot.servo_targets if t < t0_ns + 600_000_000]
+    moving = np.array([position for _, position in window])
+    assert np.linalg.norm(moving[-1] - moving[0]) > 0.02  # the first 0.6 s are the streamed move to the start
+    steps = np.linalg.norm(np.diff(moving, axis=0), axis=1)
+    assert steps.max() <= config.move_speed_m_s * config.period_s * 1.01
+    assert int(np.sum(np.diff([t for t, _ in window]) > 3_000_000)) == 3  # the three late ticks were in it

@@ -371,6 +371,10 @@ class _Scan:
         end = np.asarray(motion.end.position, dtype=float)
         self.supervisor.resume()
         start_ns = clock.now_ns()
+        # The move's own clock advances at most one period per tick: after a late tick the target does not jump
+        # ahead (the robot would sprint to catch up, past the speed limit); the move just takes a little longer.
+        motion_s = 0.0
+        arrived_at_s: float | None = None
         sent = 0
         while True:
             tick_ns = clock.start_tick()
@@ -405,11 +409,13 @@ class _Scan:
             if event is not None:
                 return event
             elapsed_s = (tick_ns - start_ns) * 1e-9
-            if elapsed_s >= motion.duration_s:
+            motion_s = min(elapsed_s, motion_s + cfg.period_s) if sent else 0.0
+            if motion_s >= motion.duration_s:
+                arrived_at_s = elapsed_s if arrived_at_s is None else arrived_at_s
                 off_m = float(np.linalg.norm(np.asarray(state.tcp_pose.position, dtype=float) - end))
                 if off_m <= cfg.settle_tolerance_m:
                     return None
-                if elapsed_s > motion.duration_s + cfg.settle_timeout_s:
+                if elapsed_s > arrived_at_s + cfg.settle_timeout_s:
                     what = "retract" if retracting else "start"
                     return SafetyEvent(
                         tick_ns,
@@ -419,7 +425,7 @@ class _Scan:
                         {"off_mm": off_m * 1e3},
                         stops=not retracting,
                     )
-            pose, velocity = motion.sample(elapsed_s)
+            pose, velocity = motion.sample(motion_s)
             event = self.supervisor.check_command(tick_ns, pose, velocity)
             if event is not None:
                 return event
