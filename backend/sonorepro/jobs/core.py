@@ -39,10 +39,12 @@ class JobCancelledError(RuntimeError):
 @dataclass(frozen=True)
 class JobKind:
     """What a job of one kind does. ``on_failure`` updates the domain object (e.g. the model) when the job ends
-    failed, whether the handler raised or its worker died for the last time."""
+    failed, whether the handler raised or its worker died for the last time; ``on_requeue`` when a dead worker's
+    job goes back to the queue (so the object does not say it is being worked on while it waits)."""
 
     run: Callable[[JobContext, dict[str, Any]], dict[str, Any] | None]
     on_failure: Callable[[JobRuntime, Job, str], None] | None = None
+    on_requeue: Callable[[JobRuntime, Job, str], None] | None = None
 
 
 @dataclass
@@ -181,11 +183,18 @@ def _finish_failed(runtime: JobRuntime, job: Job, worker_id: str, error: str) ->
 
 def _notify_failure(runtime: JobRuntime, job: Job, error: str) -> None:
     kind = runtime.kinds.get(job.kind)
-    if kind is not None and kind.on_failure is not None:
-        try:
-            kind.on_failure(runtime, job, error)
-        except Exception:
-            log.exception("on_failure of job %s (%s) raised", job.id, job.kind)
+    _call_hook(None if kind is None else kind.on_failure, "on_failure", runtime, job, error)
+
+
+def _call_hook(
+    hook: Callable[[JobRuntime, Job, str], None] | None, name: str, runtime: JobRuntime, job: Job, reason: str
+) -> None:
+    if hook is None:
+        return
+    try:
+        hook(runtime, job, reason)
+    except Exception:  # the job's own state is already right; a domain update failing must not undo it
+        log.exception("%s of job %s (%s) raised", name, job.id, job.kind)
 
 
 def reap_stale(runtime: JobRuntime, *, now: datetime | None = None) -> list[uuid.UUID]:
@@ -225,6 +234,9 @@ def reap_stale(runtime: JobRuntime, *, now: datetime | None = None) -> list[uuid
                 log.warning("job %s %s: %s", job.id, "requeued" if retry else "failed", reason)
                 if not retry:
                     _notify_failure(runtime, job, values["error"])
+                else:
+                    kind = runtime.kinds.get(job.kind)
+                    _call_hook(None if kind is None else kind.on_requeue, "on_requeue", runtime, job, reason)
     return reaped
 
 

@@ -199,4 +199,11 @@ def _train_failed(runtime: JobRuntime, job: Job, error: str) -> None:
     _set_model(runtime, model_id, status=ModelStatus.FAILED.value, error=error, finished_at=utcnow())
 
 
-TRAIN_KIND = JobKind(run=_train, on_failure=_train_failed)
+def _train_requeued(runtime: JobRuntime, job: Job, reason: str) -> None:
+    # Back to "queued" until a worker takes it again; the reason stays readable on the model.
+    _set_model(
+        runtime, uuid.UUID(job.payload["model_id"]), status=ModelStatus.QUEUED.value, error=f"retrying: {reason}"
+    )
+
+
+TRAIN_KIND = JobKind(run=_train, on_failure=_train_failed, on_requeue=_train_requeued)

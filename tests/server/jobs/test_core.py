@@ -85,10 +85,15 @@ def test_only_one_worker_can_claim_a_job(context) -> None:
 
 def test_a_job_of_a_dead_worker_is_retried_then_failed(context) -> None:
     failures: list[str] = []
+    requeues: list[str] = []
     runtime = context.queue.runtime
     runtime.kinds = {
         **runtime.kinds,
-        "tracked": JobKind(run=lambda c, p: {}, on_failure=lambda r, j, e: failures.append(e)),
+        "tracked": JobKind(
+            run=lambda c, p: {},
+            on_failure=lambda r, j, e: failures.append(e),
+            on_requeue=lambda r, j, why: requeues.append(why),
+        ),
     }
     job_id = submit(context.queue, "tracked", {})
     stale = timedelta(seconds=settings_stale(runtime) + 1)
@@ -98,6 +103,8 @@ def test_a_job_of_a_dead_worker_is_retried_then_failed(context) -> None:
     assert reap_stale(runtime, now=utcnow() + stale) == [job_id]
     job = job_status(runtime, job_id)
     assert (job.status, job.worker_id, job.attempts) == (JobStatus.QUEUED.value, None, 1)
+    assert requeues == [job.message]  # the domain hears it is waiting again (a model goes back to "queued")
+    assert "dead-1 stopped answering" in requeues[0]
 
     assert claim(runtime.sessions, "dead-2", job_id) is not None
     assert reap_stale(runtime, now=utcnow() + stale) == [job_id]
@@ -106,6 +113,7 @@ def test_a_job_of_a_dead_worker_is_retried_then_failed(context) -> None:
     assert "dead-2 stopped answering" in (job.error or "")
     assert "after 2 attempts" in (job.error or "")
     assert failures == [job.error]
+    assert len(requeues) == 1  # the last attempt fails; it is not requeued
 
 
 def settings_stale(runtime: JobRuntime) -> float:
