@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 
 from sonorepro import geometry
-from sonorepro.control import ConstantProfile, ControlConfig, SafetyConfig, StepProfile, Telemetry, run_scan
+from sonorepro.control import (
+    ConstantProfile,
+    ControlConfig,
+    SafetyConfig,
+    ScanPlan,
+    StepProfile,
+    Telemetry,
+    run_scan,
+)
 from sonorepro.recording import RecordingWriter, read_recording
 
 QUICK_RETRACT = SafetyConfig(retract_distance_m=0.01)
@@ -187,3 +195,23 @@ def test_late_ticks_slow_a_streamed_move_instead_of_making_the_robot_sprint(kit,
     steps = np.linalg.norm(np.diff(moving, axis=0), axis=1)
     assert steps.max() <= config.move_speed_m_s * config.period_s * 1.01
     assert int(np.sum(np.diff([t for t, _ in window]) > 3_000_000)) == 3  # the three late ticks were in it
+
+
+def test_a_probe_left_on_the_skin_is_lifted_before_it_moves_to_the_start(kit, world_with) -> None:
+    # The clinician taught the end point and left the probe pressing 2 mm into the skin, 30 mm from the start: the
+    # arm lifts straight up to the hover height first, then crosses in the air (it never drags the probe).
+    world = world_with(home_above_m=-0.002)
+    world.advance(0.05)
+    here = world.robot.read_state().tcp_pose.position.copy()
+    assert world.last_contact.contact_force > 1.0
+    start = here + np.array([0.03, 0.0, 0.002])  # on the surface, further along the scan line
+    plan = ScanPlan.straight(start, start + np.array([0.01, 0.0, 0.0]))
+    config = ControlConfig(safety=QUICK_RETRACT)
+    robot = kit.FaultyRobot(world, kit.Faults())
+    result = run_scan(robot, ConstantProfile(6.0, 1.0, 0.01), plan, config)
+    assert result.status == "completed", result.safety_events
+    targets = np.array([p.position for _, p in robot.servo_targets])
+    crossing = np.abs(targets[:, 0] - here[0]) > 1e-4  # every target that has left the resting place sideways
+    first_across = int(np.argmax(crossing))
+    assert targets[first_across, 2] >= start[2] + config.hover_m - config.settle_tolerance_m - 1e-6
+    assert np.all(np.abs(targets[:first_across, 1] - here[1]) < 1e-6)  # the lift is straight up

@@ -324,26 +324,38 @@ class _Scan:
 
     # -- phases -----------------------------------------------------------------------------------------------
     def move_to_hover(self) -> SafetyEvent | None:
-        """Stream a straight move to ``hover_m`` above the start point, then zero the F/T sensor in free air."""
-        hover = Pose(self.plan.waypoints[0] - self.config.hover_m * self.plan.probe_axis, self.plan.orientation)
+        """Stream the probe to ``hover_m`` above the start point, then zero the F/T sensor in free air.
+
+        A probe lower than the hover height (still on the skin after the clinician taught the points) is first lifted
+        straight up the probe axis to that height, so it never slides across the patient to the start.
+        """
+        axis = self.plan.probe_axis
+        start = self.plan.waypoints[0]
+        hover = Pose(start - self.config.hover_m * axis, self.plan.orientation)
         try:
             state = self.robot.read_state()
             now_ns = self.clock.now_ns()
             if self.abort.is_set():
                 return SafetyEvent(now_ns, SafetyKind.OPERATOR_ABORT, "scan aborted by the operator")
             event = self.supervisor.check_state(now_ns, state, contact_force(state), scanning=False)
-            # The box is convex: both ends inside means the whole straight move is (each tick checks again).
-            for point in (state.tcp_pose.position, hover.position):
+            here = np.asarray(state.tcp_pose.position, dtype=float)
+            lift = self.config.hover_m - float(np.dot(start - here, axis))  # how far below the hover height
+            legs = [hover]
+            if lift > self.config.settle_tolerance_m:
+                legs.insert(0, Pose(here - lift * axis, state.tcp_pose.orientation))
+            # The box is convex: every corner inside means every straight leg is (each tick checks again).
+            for point in (here, *(leg.position for leg in legs)):
                 event = event or self.supervisor.check_command(now_ns, Pose(point, hover.orientation), np.zeros(3))
             if event is not None:
                 return event
-            self.mark(now_ns, "approach", stage="move_to_start")
-            motion = LinearMotion.between(
-                state.tcp_pose, hover, self.config.move_speed_m_s, self.config.move_accel_m_s2
-            )
-            event = self.stream(motion, "approach", retracting=False)
-            if event is not None:
-                return event
+            self.mark(now_ns, "approach", stage="move_to_start", lift_m=max(lift, 0.0))
+            for leg in legs:
+                motion = LinearMotion.between(
+                    self.robot.read_state().tcp_pose, leg, self.config.move_speed_m_s, self.config.move_accel_m_s2
+                )
+                event = self.stream(motion, "approach", retracting=False)
+                if event is not None:
+                    return event
             self.robot.stop()  # end the stream before zeroing: the arm rests in free air
             self.robot.zero_force_sensor()
             self.force_zeroed = True
