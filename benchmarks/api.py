@@ -2,16 +2,36 @@
 
 Runs ``sonorepro serve`` on 127.0.0.1 in its own process (SQLite in a temporary folder) and prints one line per
 figure; the abort latency is measured in-process on the simulator. Every loop is bounded; the script stops by
-itself. Goal (issue 5): p95 under 25 ms for the main reads.
+itself. Goal (issue 5): p95 under 25 ms for the main reads at 50 concurrent clients.
 
-    .venv/bin/python benchmarks/api.py [--clients 50] [--requests 20]
+The reads are measured two ways, each endpoint on its own:
+
+- closed loop (saturation): every client sends its next request as soon as the last answer came, so the server
+  always has ``--clients`` requests in hand. This measures throughput; its latency is queueing (Little's law:
+  about clients / throughput) and says how long a burst of that size waits, not what a browser sees.
+- open loop (what a clinic sees): every client sends one request each ``1 / rate`` seconds at fixed times (random
+  phase per client), as the browser UI polls (the patient page every 1 s while a model trains, the scan page
+  every 0.7 s). Latency counts from the planned send time, so a late answer also delays the next request's count
+  (no coordinated omission). The default rates, 1 and 2 requests per second per client (100 req/s for 50
+  clients), cover the UI's polling with margin; ``--rates`` tries more.
+
+The load generator runs in this process on asyncio with one keep-alive HTTP/1.1 connection per client and a
+minimal client (``Connection`` below): httpx's async client costs about 0.9 ms of CPU per request on the 2-core
+machine, as much as the server's cheapest read, so it would measure itself. Client and server still share the
+machine's cores: each run prints the client's CPU use and the server's CPU per request.
+
+    .venv/bin/python benchmarks/api.py [--clients 50] [--requests 20] [--rates 1,2] [--seconds 8]
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import contextlib
 import io
+import json
 import os
+import random
 import socket
 import statistics
 import subprocess
@@ -19,7 +39,8 @@ import sys
 import tempfile
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Awaitable
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -28,6 +49,7 @@ import numpy as np
 PASSWORD = "correct horse battery staple"
 # argon2id at low cost: logins are not what is measured here.
 FAST_HASH = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
+GOAL_P95_S = 0.025
 
 
 def colect_csv(seed: int, duration_s: float) -> bytes:
@@ -91,29 +113,216 @@ def start_server(folder: Path) -> tuple[subprocess.Popen[bytes], str]:
         time.sleep(0.2)
 
 
-def read_latency(base: str, token: str, paths: list[str], clients: int, per_client: int) -> None:
+class Connection:
+    """One keep-alive HTTP/1.1 connection that sends GETs and reads answers framed by ``Content-Length``.
+
+    Just enough HTTP for this server's JSON answers (a chunked answer is refused), at a small fraction of a
+    general client's CPU cost, so the measurement is the server's. Like a browser, it reconnects once when the
+    server has closed the connection after its keep-alive timeout (uvicorn: 5 s idle).
+    """
+
+    def __init__(self, host: str, port: int, headers: dict[str, str]) -> None:
+        self.host = host
+        self.port = port
+        lines = "".join(f"{name}: {value}\r\n" for name, value in {"Host": f"{host}:{port}", **headers}.items())
+        self._head = lines.encode()
+        self._streams: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+
+    @classmethod
+    async def open(cls, host: str, port: int, headers: dict[str, str]) -> Connection:
+        connection = cls(host, port, headers)
+        connection._streams = await asyncio.open_connection(host, port)
+        return connection
+
+    async def get(self, path: str) -> tuple[int, bytes]:
+        """The status and body of ``GET path``."""
+        if self._streams is not None:
+            try:
+                return await self._exchange(*self._streams, path)
+            except (asyncio.IncompleteReadError, ConnectionError):
+                await self.close()  # closed by the server while idle: a GET is safe to send again
+        self._streams = await asyncio.open_connection(self.host, self.port)
+        return await self._exchange(*self._streams, path)
+
+    async def _exchange(
+        self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, path: str
+    ) -> tuple[int, bytes]:
+        writer.write(b"GET " + path.encode() + b" HTTP/1.1\r\n" + self._head + b"\r\n")
+        head = await reader.readuntil(b"\r\n\r\n")
+        status_line, *header_lines = head.decode("latin-1").split("\r\n")
+        length = None
+        for line in header_lines:
+            name, _, value = line.partition(":")
+            if name.lower() == "content-length":
+                length = int(value)
+            elif name.lower() == "transfer-encoding":
+                raise RuntimeError(f"GET {path}: a {value.strip()} answer; this client reads only Content-Length")
+        if length is None:
+            raise RuntimeError(f"GET {path}: the answer has no Content-Length")
+        return int(status_line.split(" ", 2)[1]), await reader.readexactly(length)
+
+    async def close(self) -> None:
+        if self._streams is not None:
+            writer = self._streams[1]
+            self._streams = None
+            writer.close()
+            with contextlib.suppress(ConnectionError):  # already reset by the server
+                await writer.wait_closed()
+
+
+@dataclass(frozen=True)
+class Run:
+    """The latencies (s) of one load run and what it cost."""
+
+    latencies: list[float]
+    wall_s: float
+    client_cpu_s: float
+    server_cpu_s: float | None
+
+    @property
+    def p50_ms(self) -> float:
+        return percentile(self.latencies, 50) * 1e3
+
+    @property
+    def p95_ms(self) -> float:
+        return percentile(self.latencies, 95) * 1e3
+
+    def costs(self) -> str:
+        client = f"client {self.client_cpu_s / self.wall_s:.0%} of a core"
+        if self.server_cpu_s is None:
+            return client
+        return f"server {self.server_cpu_s / len(self.latencies) * 1e3:.2f} ms CPU/req, {client}"
+
+    def verdict(self) -> str:
+        return "meets the 25 ms goal" if self.p95_ms < GOAL_P95_S * 1e3 else "MISSES the 25 ms goal"
+
+
+def process_cpu_s(pid: int) -> float | None:
+    """CPU time (user + system, s) of process ``pid`` from /proc, or None where there is no /proc."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+async def _measure(server_pid: int, load: Awaitable[list[float]]) -> Run:
+    """Run the coroutine ``load`` (which returns latencies) and note the wall time and both sides' CPU."""
+    cpu0, wall0, server0 = time.process_time(), time.perf_counter(), process_cpu_s(server_pid)
+    latencies = await load
+    server1 = process_cpu_s(server_pid)
+    return Run(
+        latencies=latencies,
+        wall_s=time.perf_counter() - wall0,
+        client_cpu_s=time.process_time() - cpu0,
+        server_cpu_s=None if server0 is None or server1 is None else server1 - server0,
+    )
+
+
+async def _checked_get(connection: Connection, path: str) -> None:
+    status, body = await connection.get(path)
+    if status != 200:
+        raise RuntimeError(f"GET {path} answered {status}: {body[:300].decode(errors='replace')}")
+
+
+async def closed_loop(connections: list[Connection], path: str, per_client: int) -> list[float]:
+    """Every client sends ``per_client`` requests back to back."""
+
+    async def client(connection: Connection) -> list[float]:
+        latencies = []
+        for _ in range(per_client):
+            start = time.perf_counter()
+            await _checked_get(connection, path)
+            latencies.append(time.perf_counter() - start)
+        return latencies
+
+    results = await asyncio.gather(*(client(c) for c in connections))
+    return [latency for result in results for latency in result]
+
+
+async def open_loop(connections: list[Connection], path: str, rate_hz: float, seconds: float, seed: int) -> list[float]:
+    """Every client sends one request each ``1 / rate_hz`` s at planned times (random phase) for ``seconds``.
+
+    A request whose planned time passed while the previous answer was awaited goes at once, and its latency counts
+    from the planned time: what the user would have waited. Otherwise it counts from the send, so this loop's own
+    timer lateness is not charged to the server.
+    """
+    period = 1.0 / rate_hz
+    phases = random.Random(seed).sample(range(10_000), len(connections))
+    start = time.perf_counter() + 0.05
+
+    async def client(connection: Connection, phase: float) -> list[float]:
+        latencies = []
+        planned = start + phase
+        while planned < start + seconds:
+            sent = planned
+            if time.perf_counter() < planned:
+                await asyncio.sleep(planned - time.perf_counter())
+                sent = time.perf_counter()
+            await _checked_get(connection, path)
+            latencies.append(time.perf_counter() - sent)
+            planned += period
+        return latencies
+
+    results = await asyncio.gather(*(client(c, p / 10_000 * period) for c, p in zip(connections, phases, strict=True)))
+    return [latency for result in results for latency in result]
+
+
+def _label(path: str) -> str:
+    """``GET /patients/{id}`` for a path with ids in it, padded to one width."""
+    parts = ["{id}" if len(part) == 36 and part.count("-") == 4 else part for part in path.split("/")]
+    return f"GET {'/'.join(parts):<36}"
+
+
+async def read_latency(
+    base: str, token: str, server_pid: int, reads: dict[str, object], args: argparse.Namespace
+) -> None:
+    """Print each read's service time (one client), then its closed- and open-loop latency at ``args.clients``.
+
+    ``reads`` maps each path (under ``base``) to its answer as httpx read it: the minimal client must read the same.
+    """
+    url = httpx.URL(base)
+    host, port, prefix = url.host, url.port or 80, url.path.rstrip("/")
     headers = {"Authorization": f"Bearer {token}"}
-    for path in paths:
-        latencies: list[float] = []
-        lock = threading.Lock()
+    paths = list(reads)
+    first = await Connection.open(host, port, headers)
+    print("service time: 1 client back to back, n=200")
+    for path, expected in reads.items():
+        status, body = await first.get(prefix + path)
+        if status != 200 or json.loads(body) != expected:
+            raise RuntimeError(f"GET {path}: the benchmark's client read {status} {body[:200]!r}, not httpx's answer")
+        for _ in range(20):  # warm the server (statement caches) before timing
+            await _checked_get(first, prefix + path)
+        run = await _measure(server_pid, closed_loop([first], prefix + path, 200))
+        print(f"  {_label(path)}  p50 {run.p50_ms:6.1f} ms  p95 {run.p95_ms:6.1f} ms  ({run.costs()})")
+    await first.close()
 
-        def client_run(_: int, path: str = path, latencies: list[float] = latencies, lock=lock) -> None:
-            with httpx.Client(base_url=base, headers=headers, timeout=30) as client:
-                for _ in range(per_client):
-                    start = time.perf_counter()
-                    response = client.get(path)
-                    elapsed = time.perf_counter() - start
-                    response.raise_for_status()
-                    with lock:
-                        latencies.append(elapsed)
-
-        with ThreadPoolExecutor(clients) as pool:
-            list(pool.map(client_run, range(clients)))
-        label = path.split("?")[0]
+    connections = [await Connection.open(host, port, headers) for _ in range(args.clients)]
+    try:
         print(
-            f"GET {label:<44} {clients} clients x {per_client}: p50 {percentile(latencies, 50) * 1e3:6.1f} ms  "
-            f"p95 {percentile(latencies, 95) * 1e3:6.1f} ms"
+            f"(a) closed loop: {args.clients} clients back to back, {args.requests} requests each (saturation: the "
+            f"latency is queueing, p50 about {args.clients} / throughput)"
         )
+        for path in paths:
+            run = await _measure(server_pid, closed_loop(connections, prefix + path, args.requests))
+            print(
+                f"  {_label(path)}  {len(run.latencies) / run.wall_s:4.0f} req/s  p50 {run.p50_ms:6.1f} ms  "
+                f"p95 {run.p95_ms:6.1f} ms  {run.verdict()}  ({run.costs()})"
+            )
+        for rate in args.rates:
+            print(
+                f"(b) open loop: {args.clients} clients x {rate:g} req/s each ({args.clients * rate:g} req/s offered), "
+                f"{args.seconds:g} s per endpoint"
+            )
+            for k, path in enumerate(paths):
+                run = await _measure(server_pid, open_loop(connections, prefix + path, rate, args.seconds, seed=k))
+                print(
+                    f"  {_label(path)}  n={len(run.latencies):<5} p50 {run.p50_ms:6.1f} ms  "
+                    f"p95 {run.p95_ms:6.1f} ms  {run.verdict()}  ({run.costs()})"
+                )
+    finally:
+        for connection in connections:
+            await connection.close()
 
 
 def upload_rate(client: httpx.Client, patient: str, count: int) -> list[str]:
@@ -237,10 +446,27 @@ def abort_latency(folder: Path, trials: int) -> None:
         context.stop()
 
 
+def _machine() -> str:
+    """The machine's load: load averages, and the share of the last minute in which some task waited for a CPU."""
+    load = "load average " + " ".join(f"{value:.1f}" for value in os.getloadavg())
+    try:
+        some = Path("/proc/pressure/cpu").read_text().splitlines()[0]
+    except OSError:  # no pressure stall information on this kernel
+        return load
+    waited = dict(field.split("=") for field in some.split()[1:])["avg60"]
+    return f"{load}, some task waiting for a CPU {float(waited):.0f} % of the last minute"
+
+
+def _rates(text: str) -> list[float]:
+    return [float(part) for part in text.split(",") if part.strip()]
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--clients", type=int, default=50)
-    parser.add_argument("--requests", type=int, default=20, help="requests per client and endpoint")
+    parser.add_argument("--requests", type=int, default=20, help="closed loop: requests per client and endpoint")
+    parser.add_argument("--rates", type=_rates, default=[1.0, 2.0], help="open loop: requests/s per client, e.g. 1,2,4")
+    parser.add_argument("--seconds", type=float, default=8.0, help="open loop: seconds per endpoint and rate")
     parser.add_argument("--uploads", type=int, default=5)
     parser.add_argument("--aborts", type=int, default=3)
     args = parser.parse_args()
@@ -262,8 +488,13 @@ def main() -> None:
                     f"/demonstrations/{demo_ids[0]}",
                     "/health",
                 ]
-                read_latency(base, token["access_token"], paths[1:2], 1, 200)  # service time, no queueing
-                read_latency(base, token["access_token"], paths, args.clients, args.requests)
+                reads = {path: client.get(path).raise_for_status().json() for path in paths}
+            print(
+                f"reads: sonorepro serve (1 process, SQLite) and this load generator share {os.cpu_count()} cores "
+                f"with whatever else runs ({_machine()}); 30 patients, the one read has {len(demo_ids)} demonstrations"
+            )
+            asyncio.run(read_latency(base, token["access_token"], server.pid, reads, args))
+            print(f"after the reads: {_machine()} (other work on the machine lengthens the tails)")
         finally:
             server.terminate()
             server.wait(30)

@@ -3,16 +3,24 @@
 Authentication is a bearer token (``Authorization: Bearer ...``, scripts) or the HttpOnly session cookie (browsers).
 Cookie-authenticated writes must carry the session's CSRF token in ``X-CSRF-Token``: a cross-site form can make the
 browser send the cookie but cannot read the token.
+
+FastAPI runs every plain ``def`` dependency in a worker thread of its own, a hand-off that costs 0.1 to 0.4 ms on
+the 2-core server (more when the thread has gone idle or the machine is busy) and queues behind other requests
+under load. So the dependencies that do no I/O are ``async def`` and run on the event loop; only the credential
+lookup (a query) goes to a thread, and each endpoint to one more (:class:`Router`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import functools
+import inspect
+from collections.abc import AsyncIterator, Callable, Coroutine
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Any
 from urllib.parse import urlsplit
 
-from fastapi import Depends, Query, Request, WebSocket
+from fastapi import APIRouter, Depends, Query, Request, WebSocket
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import APIKeyCookie, OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 
@@ -29,7 +37,8 @@ _bearer = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token", auto_error=False)
 _cookie = APIKeyCookie(name=SESSION_COOKIE, auto_error=False)
 
 
-def get_context(request: Request) -> ServerContext:
+async def get_context(request: Request) -> ServerContext:
+    """The server's parts (built once, in the lifespan)."""
     context: ServerContext = request.app.state.context
     return context
 
@@ -37,10 +46,23 @@ def get_context(request: Request) -> ServerContext:
 ContextDep = Annotated[ServerContext, Depends(get_context)]
 
 
-def get_db(context: ContextDep) -> Iterator[Session]:
-    """One session per request; services commit their own writes, anything uncommitted is rolled back."""
-    with context.sessions() as session:
+async def get_db(context: ContextDep) -> AsyncIterator[Session]:
+    """One session per request; services commit their own writes, anything uncommitted is rolled back.
+
+    Making the session touches no database (it connects at its first query, in the thread of whichever dependency or
+    endpoint runs that query), so it is made here on the event loop. Closing it, after the response, returns a held
+    connection to the pool, which rolls back. On PostgreSQL that is a round trip, so it runs in a thread; on SQLite
+    it is an in-process call (about 0.03 ms with the pool's bookkeeping), cheaper than the hand-off to a thread
+    (0.1 to 0.4 ms).
+    """
+    session = context.sessions()
+    try:
         yield session
+    finally:
+        if session.in_transaction() and context.engine.dialect.name != "sqlite":
+            await run_in_threadpool(session.close)
+        else:
+            session.close()
 
 
 SessionDep = Annotated[Session, Depends(get_db)]
@@ -78,19 +100,20 @@ def get_principal(
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
 
 
-def get_current_user(principal: PrincipalDep) -> User:
+async def get_current_user(principal: PrincipalDep) -> User:
+    """The signed-in user (loaded with the credential: no query here)."""
     return principal.user
 
 
 CurrentUser = Annotated[User, Depends(get_current_user)]
 
 
-def require_roles(*roles: Role) -> Callable[[User], User]:
+def require_roles(*roles: Role) -> Callable[[User], Coroutine[None, None, User]]:
     """A dependency that lets only users with one of ``roles`` through (403 otherwise)."""
     allowed = {role.value for role in roles}
     names = " or ".join(role.value for role in roles)
 
-    def guard(user: CurrentUser) -> User:
+    async def guard(user: CurrentUser) -> User:
         if user.role not in allowed:
             raise PermissionDeniedError(f"this needs the role {names}; you are {user.role}")
         return user
@@ -114,14 +137,40 @@ class PageParams:
     limit: int
 
 
-def get_page(
+async def get_page(
     offset: Annotated[int, Query(ge=0, le=1_000_000, description="Items to skip.")] = 0,
     limit: Annotated[int, Query(ge=1, le=200, description="Items per page (at most 200).")] = 50,
 ) -> PageParams:
+    """The requested page of a list."""
     return PageParams(offset=offset, limit=limit)
 
 
 PageDep = Annotated[PageParams, Depends(get_page)]
+
+
+def _in_one_thread(endpoint: Callable[..., Any]) -> Callable[..., Coroutine[None, None, Any]]:
+    @functools.wraps(endpoint)  # FastAPI reads the parameters (the dependencies) through __wrapped__
+    async def run(*args: Any, **kwargs: Any) -> Any:
+        return await run_in_threadpool(endpoint, *args, **kwargs)
+
+    return run
+
+
+class Router(APIRouter):
+    """The router of every resource: a plain ``def`` endpoint (it queries, so it blocks) runs in one worker thread.
+
+    FastAPI runs a ``def`` endpoint in a worker thread and then hands its answer to another one to check it against
+    the response model. Here the endpoint is wrapped in a coroutine that runs it in a worker thread, so FastAPI
+    checks the answer on the event loop, where checking an instance of the response model is an ``isinstance``
+    test: one hand-off fewer per request. Endpoints build their answer model themselves
+    (``PatientPublic.model_validate(row)``, in their thread), so no lazy load can run on the event loop.
+    """
+
+    def add_api_route(self, path: str, endpoint: Callable[..., Any], **kwargs: Any) -> None:
+        blocking = inspect.isfunction(endpoint) and not (
+            inspect.iscoroutinefunction(endpoint) or inspect.isgeneratorfunction(endpoint)
+        )
+        super().add_api_route(path, _in_one_thread(endpoint) if blocking else endpoint, **kwargs)
 
 
 #: The roles that may watch live telemetry and the live 3D view (patient images): not admins.

@@ -200,12 +200,17 @@ def get_demonstration(db: Session, demonstration_id: uuid.UUID) -> Demonstration
 def list_demonstrations(
     db: Session, patient_id: uuid.UUID, *, offset: int, limit: int, status: str | None = None
 ) -> tuple[list[Demonstration], int]:
-    get_patient(db, patient_id)
-    query = select(Demonstration).where(Demonstration.patient_id == patient_id)
+    """One page of the patient's demonstrations, oldest first (optionally only those in ``status``), and how many
+    match; raises :class:`NotFoundError` for an unknown patient."""
+    where = [Demonstration.patient_id == patient_id]
     if status is not None:
-        query = query.where(Demonstration.status == status)
-    count = db.scalar(select(func.count()).select_from(query.subquery())) or 0
-    rows = db.scalars(query.order_by(Demonstration.created_at).offset(offset).limit(limit))
+        where.append(Demonstration.status == status)
+    count = db.scalar(select(func.count()).select_from(Demonstration).where(*where)) or 0
+    if count == 0:  # only then can the patient be unknown (a demonstration's patient exists: foreign key)
+        get_patient(db, patient_id)
+    rows = db.scalars(
+        select(Demonstration).where(*where).order_by(Demonstration.created_at).offset(offset).limit(limit)
+    )
     return list(rows), count
 
 

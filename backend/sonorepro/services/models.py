@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from sonorepro.jobs.core import JobContext, JobKind, JobRuntime
 from sonorepro.jobs.queue import JobQueue
@@ -112,10 +112,21 @@ def get_model(db: Session, model_id: uuid.UUID) -> TrainedModel:
 
 
 def list_models(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[TrainedModel], int]:
-    get_patient(db, patient_id)
+    """One page of the patient's models, newest first, and how many there are; raises :class:`NotFoundError` for an
+    unknown patient."""
     where = TrainedModel.patient_id == patient_id
     count = db.scalar(select(func.count()).select_from(TrainedModel).where(where)) or 0
-    query = select(TrainedModel).where(where).order_by(TrainedModel.created_at.desc()).offset(offset).limit(limit)
+    if count == 0:  # only then can the patient be unknown (a model's patient exists: foreign key)
+        get_patient(db, patient_id)
+    # Every model's demonstration ids in one more query, not one query per model (the answer lists them).
+    query = (
+        select(TrainedModel)
+        .options(selectinload(TrainedModel.demonstrations).load_only(Demonstration.id))
+        .where(where)
+        .order_by(TrainedModel.created_at.desc())
+        .offset(offset)
+        .limit(limit)
+    )
     return list(db.scalars(query)), count
 
 

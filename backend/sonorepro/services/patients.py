@@ -70,6 +70,7 @@ def create_patient(
 
 
 def get_patient(db: Session, patient_id: uuid.UUID) -> Patient:
+    """The patient with this id; raises :class:`NotFoundError`."""
     patient = db.get(Patient, patient_id)
     if patient is None:
         raise NotFoundError(f"no patient {patient_id}")
@@ -77,11 +78,10 @@ def get_patient(db: Session, patient_id: uuid.UUID) -> Patient:
 
 
 def list_patients(db: Session, *, offset: int, limit: int, code_prefix: str | None = None) -> tuple[list[Patient], int]:
-    query = select(Patient)
-    if code_prefix:
-        query = query.where(Patient.code.startswith(code_prefix, autoescape=True))
-    count = db.scalar(select(func.count()).select_from(query.subquery())) or 0
-    rows = db.scalars(query.order_by(Patient.code).offset(offset).limit(limit)).all()
+    """One page of patients by code (optionally those whose code starts with ``code_prefix``) and how many match."""
+    where = [Patient.code.startswith(code_prefix, autoescape=True)] if code_prefix else []
+    count = db.scalar(select(func.count()).select_from(Patient).where(*where)) or 0
+    rows = db.scalars(select(Patient).where(*where).order_by(Patient.code).offset(offset).limit(limit)).all()
     return list(rows), count
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import subprocess
 import sys
 from pathlib import Path
@@ -37,3 +38,12 @@ def test_the_built_frontend_is_served_at_the_root(tmp_path: Path) -> None:
         assert page.headers["x-content-type-options"] == "nosniff"
         assert client.get("/app.js").text == "console.log('ui')"
         assert client.get("/api/v1/health").json() == {"message": "ok"}  # the API still wins under /api
+
+
+def test_what_the_server_holds_at_start_is_frozen_out_of_the_collector_until_it_stops(tmp_path: Path) -> None:
+    # A full collection walking the start-up objects stalled every request in flight for 100-200 ms.
+    settings = make_settings(tmp_path / "data", f"sqlite:///{tmp_path / 'db.sqlite'}")
+    with TestClient(create_app(settings)) as client:
+        assert gc.get_freeze_count() > 0
+        assert client.get("/api/v1/health").status_code == 200
+    assert gc.get_freeze_count() == 0

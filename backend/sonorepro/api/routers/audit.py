@@ -1,12 +1,10 @@
 from __future__ import annotations
 
-from fastapi import APIRouter
-
-from sonorepro.api.deps import Admin, PageDep, SessionDep
+from sonorepro.api.deps import Admin, PageDep, Router, SessionDep
 from sonorepro.api.schemas.audit import AuditEntriesPublic, AuditEntryPublic, AuditVerificationPublic
 from sonorepro.services import audit
 
-router = APIRouter(prefix="/audit", tags=["audit"])
+router = Router(prefix="/audit", tags=["audit"])
 
 
 @router.get("", response_model=AuditEntriesPublic)

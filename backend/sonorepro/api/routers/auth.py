@@ -4,10 +4,10 @@ import uuid
 from datetime import timedelta
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Request, Response
+from fastapi import Depends, Request, Response
 from fastapi.security import OAuth2PasswordRequestForm
 
-from sonorepro.api.deps import SESSION_COOKIE, ContextDep, CurrentUser, PrincipalDep, SessionDep
+from sonorepro.api.deps import SESSION_COOKIE, ContextDep, CurrentUser, PrincipalDep, Router, SessionDep
 from sonorepro.api.schemas.auth import (
     ApiTokenCreate,
     ApiTokenCreated,
@@ -21,7 +21,7 @@ from sonorepro.api.schemas.users import UserPublic
 from sonorepro.services import auth
 from sonorepro.store.models import TokenKind
 
-router = APIRouter(prefix="/auth", tags=["auth"])
+router = Router(prefix="/auth", tags=["auth"])
 
 
 def _client(request: Request) -> str:

@@ -3,10 +3,10 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, Query, UploadFile
+from fastapi import File, Form, Query, UploadFile
 from fastapi.responses import FileResponse
 
-from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, SessionDep
+from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, Router, SessionDep
 from sonorepro.api.schemas.demonstrations import (
     DemonstrationApproval,
     DemonstrationPublic,
@@ -17,7 +17,7 @@ from sonorepro.api.schemas.demonstrations import (
 from sonorepro.services import demonstrations, traces
 from sonorepro.store.models import DemonstrationStatus
 
-router = APIRouter(tags=["demonstrations"])
+router = Router(tags=["demonstrations"])
 
 
 @router.post("/patients/{patient_id}/demonstrations", response_model=DemonstrationPublic, status_code=201)

@@ -1,12 +1,11 @@
 from __future__ import annotations
 
-from fastapi import APIRouter
 from sqlalchemy import text
 
-from sonorepro.api.deps import SessionDep
+from sonorepro.api.deps import Router, SessionDep
 from sonorepro.api.schemas.common import Message
 
-router = APIRouter(tags=["health"])
+router = Router(tags=["health"])
 
 
 @router.get("/health", response_model=Message)

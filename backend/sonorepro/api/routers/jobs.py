@@ -2,13 +2,11 @@ from __future__ import annotations
 
 import uuid
 
-from fastapi import APIRouter
-
-from sonorepro.api.deps import Reader, SessionDep
+from sonorepro.api.deps import Reader, Router, SessionDep
 from sonorepro.api.schemas.models import JobPublic
 from sonorepro.services import models
 
-router = APIRouter(prefix="/jobs", tags=["jobs"])
+router = Router(prefix="/jobs", tags=["jobs"])
 
 
 @router.get("/{job_id}", response_model=JobPublic)

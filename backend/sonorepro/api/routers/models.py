@@ -3,13 +3,13 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import Query
 
-from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, SessionDep
+from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, Router, SessionDep
 from sonorepro.api.schemas.models import ModelCreate, ModelProfile, ModelPublic, ModelsPublic
 from sonorepro.services import models, profile
 
-router = APIRouter(tags=["models"])
+router = Router(tags=["models"])
 
 
 @router.post("/patients/{patient_id}/models", response_model=ModelPublic, status_code=202)

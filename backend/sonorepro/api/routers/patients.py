@@ -2,9 +2,9 @@ from __future__ import annotations
 
 import uuid
 
-from fastapi import APIRouter, Query
+from fastapi import Query
 
-from sonorepro.api.deps import ClinicalUser, PageDep, Reader, SessionDep
+from sonorepro.api.deps import ClinicalUser, PageDep, Reader, Router, SessionDep
 from sonorepro.api.schemas.patients import (
     ExamSessionCreate,
     ExamSessionPublic,
@@ -17,7 +17,7 @@ from sonorepro.api.schemas.patients import (
 )
 from sonorepro.services import patients, sessions
 
-router = APIRouter(prefix="/patients", tags=["patients"])
+router = Router(prefix="/patients", tags=["patients"])
 
 
 @router.post("", response_model=PatientPublic, status_code=201)

@@ -2,13 +2,11 @@ from __future__ import annotations
 
 import uuid
 
-from fastapi import APIRouter
-
-from sonorepro.api.deps import Admin, PageDep, SessionDep
+from sonorepro.api.deps import Admin, PageDep, Router, SessionDep
 from sonorepro.api.schemas.users import UserCreate, UserPublic, UsersPublic, UserUpdate
 from sonorepro.services import users
 
-router = APIRouter(prefix="/users", tags=["users"])
+router = Router(prefix="/users", tags=["users"])
 
 
 @router.get("", response_model=UsersPublic)
