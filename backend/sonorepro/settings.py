@@ -53,6 +53,11 @@ class Settings(BaseSettings):
         default=None, description="Signing key; empty means generated on first start into the data folder."
     )
     hardware: Literal["sim", "real"] = "sim"
+    devices_config: Path | None = Field(
+        default=None,
+        description="The site's device file (TOML/JSON, docs/HARDWARE.md) robot 'ur5e' is opened from; needed when "
+        "hardware is real.",
+    )
     queue: Literal["embedded", "redis"] = "embedded"
     redis_url: str = "redis://127.0.0.1:6379/0"
     queue_name: str = Field(default="sonorepro", description="rq queue name (also the Redis key prefix of jobs).")

@@ -26,7 +26,7 @@ export interface Job {
 }
 export interface SafetyEvent { kind?: string; reason?: string; message?: string; t_s?: number; [k: string]: unknown }
 export interface CompressionSite {
-  at_mm: number; t_s: number; force_n: number; compressibility: number; compressible: boolean; reason?: string;
+  at_mm: number; t_s: number; force_n: number; compressibility: number | null; compressible: boolean | null; reason?: string | null;
 }
 export interface ScanMetrics {
   force_rmse_mean?: number | null; force_rmse_std?: number | null; force_rmse_per_demo?: number[];
@@ -77,4 +77,17 @@ export interface RecordingQuality {
 export interface Recording {
   id: string; status: "running" | "stopped" | "kept" | "discarded" | "failed"; scenario: string;
   quality: RecordingQuality | null; error?: string | null; demonstration_id?: string | null;
+}
+
+/** A point (x, y, z) in metres in the robot base frame. */
+export type Point3 = [number, number, number];
+/** GET /robots: the robots this server drives. */
+export interface RobotInfo { name: string; simulated: boolean; busy_with: string | null }
+/** GET /robots/{robot}/pose: the probe's pose on an idle robot (base frame). */
+export interface RobotPose { robot: string; frame: string; position_m: number[]; orientation_wxyz: number[]; source: string }
+/** GET /robots/{robot}/scan-path?model_id=: the default path (null on a real robot) and what any path must meet. */
+export interface ScanPath {
+  robot: string; start_m: number[] | null; end_m: number[] | null; via_m: number[][]; path_length_m: number | null;
+  model_path_length_m: number; max_path_length_m: number; workspace_min_m: number[]; workspace_max_m: number[];
+  points_required: boolean;
 }

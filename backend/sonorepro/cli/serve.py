@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from sonorepro.cli._server_options import add_common, settings_from
 
@@ -13,6 +14,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8000)
     parser.add_argument("--hardware", choices=["sim", "real"], help="robot hardware (default: $SONOREPRO_HARDWARE)")
+    parser.add_argument(
+        "--devices",
+        type=Path,
+        metavar="PATH",
+        help="the site's device file (TOML/JSON, docs/HARDWARE.md); required with --hardware real "
+        "(default: $SONOREPRO_DEVICES_CONFIG)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -20,8 +28,15 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
 
     from sonorepro.api.app import create_app
+    from sonorepro.services.errors import UnavailableError
+    from sonorepro.services.robots import site_devices
 
-    settings = settings_from(args, hardware=args.hardware)
+    settings = settings_from(args, hardware=args.hardware, devices_config=args.devices)
+    if settings.hardware == "real":
+        try:  # a missing or broken device file is a start-up error, not a 503 at the first scan
+            site_devices(settings)
+        except UnavailableError as error:
+            raise SystemExit(f"sonorepro serve: {error}") from error
     # One process: the robot and its control loop live in it (workers=1 is the only safe value).
     uvicorn.run(create_app(settings), host=args.host, port=args.port, workers=1, log_level="info")
     return 0

@@ -1,23 +1,23 @@
-"""How a scan request runs: the control loop (``sonorepro.control.run_scan``) on the simulated or real robot.
+"""How a scan request runs: the control loop (``sonorepro.control.run_scan``) on the robot the request names.
 
-Imported only when a scan starts, so the server runs without the control or simulator modules installed.
-The simulated robot lives in a :class:`~sonorepro.hardware.simulator.world.SimWorld` of the requested patient
-preset, scanning the preset's vein line from its start point over the model's path length (as ``sonorepro
-replay`` does). The real UR5e is not driven from here yet: a site selects it once its driver factory is wired
-(``UnavailableError`` until then, never a pretend scan).
+Imported only when a scan starts, so the server runs without the control or simulator modules installed. What
+differs between robots is only which devices the loop gets (``sonorepro.services.scan_devices``: a
+:class:`~sonorepro.hardware.simulator.world.SimWorld` of the requested patient preset for ``sim``, the site's
+device file for ``ur5e``); the model, the plan along the request's points, the recording and the safety
+supervision are the same code for both.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sonorepro.services.errors import UnavailableError
 from sonorepro.services.profile import control_config, shape_model
+from sonorepro.services.scan_devices import scan_devices
+from sonorepro.services.scan_points import build_plan, point_limits, resolve_points
 from sonorepro.services.scans import ScanOutcome, ScanRequest
 from sonorepro.services.telemetry import TelemetryHub
 
@@ -56,23 +56,10 @@ class _TeeRecorder:
         self._writer.write_event(t_ns, kind, data)
 
 
-def _thrombus(spec: str | None) -> Any:
-    if spec is None:
-        return None
-    from sonorepro.hardware.simulator import Thrombus
-
-    at_mm, length_mm = (float(part) for part in spec.split(":"))
-    return Thrombus(at_mm=at_mm, length_mm=length_mm)
-
-
 def execute_scan(request: ScanRequest) -> ScanOutcome:
     """Run ``request`` to its end and report how it ended."""
-    if request.robot != "sim":
-        raise UnavailableError(f"robot {request.robot!r} has no driver wired in this server; use robot 'sim'")
-    from sonorepro.control import ScanPlan, parse_controller, run_scan
+    from sonorepro.control import parse_controller, run_scan
     from sonorepro.control.reference import demonstrated_speed
-    from sonorepro.hardware.simulator import patient_preset
-    from sonorepro.hardware.simulator.world import SimWorld
     from sonorepro.learning.model import ForceModel
     from sonorepro.recording import RecordingWriter
 
@@ -81,43 +68,43 @@ def execute_scan(request: ScanRequest) -> ScanOutcome:
     model = shape_model(ForceModel.load(request.model_path), request.options.shaping)
     profile = parse_controller(request.options.controller, model)
     config = control_config(request.force_limit_n, request.options.cap_n)
-    thrombus = _thrombus(request.options.sim_thrombus)
-    patient = patient_preset(request.options.sim_patient, thrombus=thrombus)
-    start = np.asarray(patient.scan_start, dtype=float)
-    length = min(float(profile.path_length_m), float(patient.scan_length_m))
-    plan = ScanPlan.straight(start, start + np.array([length, 0.0, 0.0]), speed_m_s=demonstrated_speed(model))
-    world = SimWorld(patient, seed=request.options.seed, realtime=request.sim_realtime)
-    world.robot.connect()
-    world.ultrasound.connect()
-    metadata = {
-        "kind": "scan",
-        "patient": request.patient_code,
-        "scenario": "follow-up",
-        "source": "sim",
-        "controller": request.options.controller,
-        "cap_n": "" if request.options.cap_n is None else str(request.options.cap_n),
-        "compression_scale": str(request.options.compression_scale),
-        "wrench_frame": "base",
-        "scan_id": str(request.scan_id),
-        "sim_ground_truth": json.dumps(
-            {"patient": patient.name, "thrombus": request.options.sim_thrombus, "seed": request.options.seed}
-        ),
-    }
-    try:
+    options = request.options
+    # The manager resolved and checked the points when the scan was requested; a caller building its own request
+    # gets the same defaults and checks here.
+    points = resolve_points(
+        request.robot,
+        options.start_m,
+        options.end_m,
+        options.via_m,
+        point_limits(request.force_limit_n, float(profile.path_length_m)),
+        sim_patient=options.sim_patient,
+    )
+    plan = build_plan(points, demonstrated_speed(model))
+    with scan_devices(request) as devices:
+        metadata = {
+            "kind": "scan",
+            "patient": request.patient_code,
+            "scenario": "follow-up",
+            "controller": options.controller,
+            "cap_n": "" if options.cap_n is None else str(options.cap_n),
+            "compression_scale": str(options.compression_scale),
+            "wrench_frame": "base",
+            "scan_id": str(request.scan_id),
+            "start_m": ",".join(repr(v) for v in points.start_m),
+            "end_m": ",".join(repr(v) for v in points.end_m),
+            **devices.metadata,
+        }
         with RecordingWriter(request.recording_path, metadata) as writer:
             result = run_scan(
-                world.robot,
+                devices.robot,
                 profile,
                 plan,
                 config,
                 writer=_TeeRecorder(writer, request.hub),
                 abort=request.abort,
                 telemetry=request.hub.publish_state,
-                ultrasound=world.ultrasound,
+                ultrasound=devices.ultrasound,
             )
-    finally:
-        world.ultrasound.disconnect()
-        world.robot.disconnect()
     events = [event.as_record() for event in result.safety_events]
     error = None if result.status != "failed" else f"scan stopped: {result.final_state}"
     if result.status == "failed" and events:

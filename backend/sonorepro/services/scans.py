@@ -17,7 +17,7 @@ import tempfile
 import threading
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +29,15 @@ from sonorepro.services.errors import ConflictError, InvalidInputError, NotFound
 from sonorepro.services.jsonable import plain_json
 from sonorepro.services.patients import get_patient
 from sonorepro.services.profile import Shaping, check_shaping
-from sonorepro.services.robots import RobotReservations
+from sonorepro.services.robots import SIM, Point, RobotReservations, available_robots, require_robot, site_devices
+from sonorepro.services.scan_points import PointLimits, ScanPoints, point_limits, resolve_points
 from sonorepro.services.telemetry import TelemetryHub
 from sonorepro.settings import Settings
 from sonorepro.store.blobs import BlobStore
 from sonorepro.store.models import (
     DemonstrationStatus,
     ModelStatus,
+    Patient,
     RecordingSession,
     RecordingStatus,
     Scan,
@@ -52,8 +54,9 @@ ACTIVE = (ScanStatus.SCHEDULED.value, ScanStatus.RUNNING.value)
 @dataclass(frozen=True)
 class ScanOptions:
     """What the clinician chooses besides the model: the force controller, a force cap (N, None: the safety cap)
-    and compression scale applied to the model (``sonorepro.services.profile.shape_model``), and on ``sim`` the
-    simulated patient."""
+    and compression scale applied to the model (``sonorepro.services.profile.shape_model``), the path (start,
+    via and end points, m in the robot base frame; None on ``sim``: the preset's defaults, filled in by
+    :meth:`ScanManager.start`), and on ``sim`` the simulated patient."""
 
     controller: str = "kmp"
     sim_patient: str = "phantom-b"
@@ -61,6 +64,9 @@ class ScanOptions:
     seed: int = 0
     cap_n: float | None = None
     compression_scale: float = 1.0
+    start_m: Point | None = None
+    end_m: Point | None = None
+    via_m: tuple[Point, ...] = ()
 
     @property
     def shaping(self) -> Shaping:
@@ -81,6 +87,7 @@ class ScanRequest:
     sim_realtime: bool
     abort: threading.Event
     hub: TelemetryHub
+    devices_config: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -132,7 +139,47 @@ class ScanManager:
     @property
     def robots(self) -> list[str]:
         """Robots this server can drive: the simulator always, the UR5e when the site runs real hardware."""
-        return ["sim", "ur5e"] if self.settings.hardware == "real" else ["sim"]
+        return available_robots(self.settings)
+
+    def path_for(self, robot: str, model: TrainedModel, options: ScanOptions) -> tuple[ScanPoints, PointLimits]:
+        """The checked path a scan of ``model`` on ``robot`` with ``options`` takes, and the limits it met.
+
+        Raises
+        ------
+        InvalidInputError
+            A point is missing (real robot), out of the workspace, too close to the one before, or the path is
+            too long for the model; the field is named.
+        """
+        limits = self._limits(model)
+        points = resolve_points(
+            robot, options.start_m, options.end_m, options.via_m, limits, sim_patient=options.sim_patient
+        )
+        return points, limits
+
+    def default_path(
+        self, db: Session, robot: str, model_id: uuid.UUID, sim_patient: str
+    ) -> tuple[ScanPoints | None, PointLimits]:
+        """The path a scan of model ``model_id`` on ``robot`` takes when the request gives no points (None on a
+        real robot: there the clinician sets them), and the limits any path must meet.
+
+        Raises
+        ------
+        NotFoundError
+            Unknown robot or model.
+        ConflictError
+            The model is not ready.
+        InvalidInputError
+            Unknown simulated patient preset (field ``sim_patient``).
+        """
+        require_robot(self.settings, robot)
+        model = _ready_model(db, model_id)
+        if robot != SIM:
+            return None, self._limits(model)
+        return self.path_for(robot, model, ScanOptions(sim_patient=sim_patient))
+
+    def _limits(self, model: TrainedModel) -> PointLimits:
+        length = (model.metrics or {}).get("path_length_m")
+        return point_limits(self.settings.force_limit_n, float(length) if isinstance(length, int | float) else 0.0)
 
     def start(
         self,
@@ -147,15 +194,17 @@ class ScanManager:
         options = options or ScanOptions()
         check_shaping(options.shaping, self.settings.force_limit_n)
         patient = get_patient(db, patient_id)
-        if robot not in self.robots:
-            raise InvalidInputError(
-                f"unknown robot {robot!r}; this server drives {', '.join(self.robots)}", field="robot"
-            )
-        model = db.get(TrainedModel, model_id)
-        if model is None or model.patient_id != patient.id:
-            raise NotFoundError(f"patient {patient.code} has no model {model_id}", field="model_id")
-        if model.status != ModelStatus.READY.value or model.artefact_sha256 is None:
-            raise ConflictError(f"model {model_id} is {model.status}; wait until it is ready", field="model_id")
+        require_robot(self.settings, robot, InvalidInputError)
+        if robot != SIM:
+            site_devices(self.settings)  # 503 before anything is stored when the device file is missing or broken
+        model = _ready_model(db, model_id, patient)
+        if robot == SIM:
+            from sonorepro.services.scan_sim import sim_patient_model
+
+            sim_patient_model(options.sim_patient, options.sim_thrombus)  # an unknown preset is a 422, not a failure
+        points, _ = self.path_for(robot, model, options)
+        # Stored as it will run: the points a sim scan defaulted to are on record beside those a clinician set.
+        options = replace(options, start_m=points.start_m, end_m=points.end_m, via_m=points.via_m)
         scan_id = uuid.uuid4()
         self.robots_held.claim(robot, f"scan {scan_id}")
         try:
@@ -200,6 +249,7 @@ class ScanManager:
             sim_realtime=self.settings.sim_realtime,
             abort=abort,
             hub=hub,
+            devices_config=self.settings.devices_config,
         )
         validation = [d.blob_sha256 for d in model.demonstrations if d.status == DemonstrationStatus.APPROVED.value]
         formats = [d.file_format for d in model.demonstrations if d.status == DemonstrationStatus.APPROVED.value]
@@ -378,6 +428,17 @@ class ScanManager:
         except Exception:  # an unrecoverable file is still kept as it is, for investigation
             log.exception("recording %s could not be recovered; storing it as found", recording)
         return self.blobs.put_file(recording)
+
+
+def _ready_model(db: Session, model_id: uuid.UUID, patient: Patient | None = None) -> TrainedModel:
+    """Model ``model_id`` (of ``patient`` when given), ready to scan with (404 when unknown, 409 until trained)."""
+    model = db.get(TrainedModel, model_id)
+    if model is None or (patient is not None and model.patient_id != patient.id):
+        whose = f"no model {model_id}" if patient is None else f"patient {patient.code} has no model {model_id}"
+        raise NotFoundError(whose, field="model_id")
+    if model.status != ModelStatus.READY.value or model.artefact_sha256 is None:
+        raise ConflictError(f"model {model_id} is {model.status}; wait until it is ready", field="model_id")
+    return model
 
 
 def get_scan(db: Session, scan_id: uuid.UUID) -> Scan:

@@ -3,7 +3,7 @@ import { errorBox } from "../app";
 import { hasEndpoint, notYet } from "../capabilities";
 import { chartSvg, COLOURS, drawChart, legendFor, whenAttached, type ChartSpec } from "../charts";
 import { h, fmt, pill, when } from "../dom";
-import type { Patient, Role, SafetyEvent, Scan, ScanTrace, StripFrame } from "../types";
+import type { CompressionSite, Patient, Role, SafetyEvent, Scan, ScanTrace, StripFrame } from "../types";
 
 export function traceSpec(t: ScanTrace): ChartSpec {
   return {
@@ -70,6 +70,11 @@ async function stripCard(scan: Scan, role: Role): Promise<HTMLElement> {
     card.append(h("p", { class: "muted" }, scan.recording_sha256 ? "No image pairs: the recording could not be aligned with the demonstrations." : "No images were recorded."));
     return card;
   }
+  if (scan.metrics?.image_pairs === 0) {
+    // A scan recorded without an ultrasound source (or with none matching the demonstrations): nothing to pair.
+    card.append(h("p", { class: "muted", id: "strip-none" }, "No image pairs: this scan has no ultrasound frames to set beside the demonstrations'."));
+    return card;
+  }
   try {
     const { frames } = await get<{ frames: StripFrame[] }>(`/scans/${scan.id}/strip?count=6`);
     if (frames.length === 0) {
@@ -89,6 +94,16 @@ async function stripCard(scan: Scan, role: Role): Promise<HTMLElement> {
     card.append(errorBox(error));
   }
   return card;
+}
+
+/** A site's verdict. Not measured (no images, vein not found) is said as such: never read as a thrombus. */
+function verdict(s: CompressionSite): HTMLElement {
+  if (s.compressible === null) {
+    return h("span", { class: "verdict unknown" }, "not measured", s.reason ? h("span", { class: "muted small" }, ` (${s.reason})`) : null);
+  }
+  return s.compressible
+    ? h("span", { class: "verdict ok" }, "compressible")
+    : h("span", { class: "verdict bad" }, "NOT compressible: suspect thrombus");
 }
 
 function metricRow(label: string, value: string, note = ""): HTMLElement {
@@ -160,8 +175,8 @@ export async function reportSection(scan: Scan, patient: Patient, role: Role): P
               h("thead", {}, h("tr", {}, h("th", {}, "At"), h("th", {}, "Force"), h("th", {}, "Compressibility"), h("th", {}, "Verdict"))),
               h("tbody", {}, sites.map((s) => h("tr", {},
                 h("td", {}, fmt(s.at_mm, 0, "mm")), h("td", {}, fmt(s.force_n, 1, "N")),
-                h("td", {}, h("meter", { min: "0", max: "1", value: String(s.compressibility) }), " ", fmt(s.compressibility, 2)),
-                h("td", {}, s.compressible ? h("span", { class: "verdict ok" }, "compressible") : h("span", { class: "verdict bad" }, "NOT compressible: suspect thrombus")))))),
+                h("td", {}, s.compressibility === null ? "–" : [h("meter", { min: "0", max: "1", value: String(s.compressibility) }), " ", fmt(s.compressibility, 2)]),
+                h("td", {}, verdict(s)))))),
         h("h2", {}, "Safety events"),
         events.length === 0 ? h("p", { class: "muted" }, "None.") : h("ul", { id: "events" }, events.map((e) => h("li", {}, eventText(e)))),
       ),

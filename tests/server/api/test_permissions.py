@@ -57,6 +57,9 @@ POLICY: dict[str, set[str]] = {
     "recordings-stop_recording": CLINICAL,
     "recordings-keep_recording": CLINICAL,
     "recordings-discard_recording": CLINICAL,
+    "robots-list_robots": EVERYONE,
+    "robots-robot_pose": {"clinician"},
+    "robots-scan_path": {"clinician"},
     "audit-list_audit": {"admin"},
     "audit-verify_audit": {"admin"},
 }

@@ -16,7 +16,8 @@ router = APIRouter(tags=["scans"])
 def start_scan(
     patient_id: uuid.UUID, body: ScanCreate, user: Clinician, db: SessionDep, context: ContextDep
 ) -> ScanPublic:
-    """Start a follow-up scan on a robot (clinicians only); one scan per robot at a time."""
+    """Start a follow-up scan on a robot (clinicians only); one scan per robot at a time. The options as stored
+    carry the path the scan takes (points given, or the simulated preset's defaults)."""
     options = scans.ScanOptions(
         controller=body.controller,
         sim_patient=body.sim_patient,
@@ -24,6 +25,9 @@ def start_scan(
         seed=body.seed,
         cap_n=body.cap_n,
         compression_scale=body.compression_scale,
+        start_m=body.start_m,
+        end_m=body.end_m,
+        via_m=tuple(body.via_m),
     )
     scan = context.scans.start(db, user, patient_id, body.model_id, body.robot, options)
     return ScanPublic.model_validate(scan)

@@ -2,12 +2,17 @@ from __future__ import annotations
 
 import uuid
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import Field
 
 from sonorepro.api.schemas.common import ForceCurve, InputModel, PublicModel
 from sonorepro.store.models import ScanStatus
+
+#: A coordinate in metres; NaN and infinities are refused here, the workspace box by the service.
+Metres = Annotated[float, Field(allow_inf_nan=False)]
+#: A point (x, y, z) in metres in the robot base frame.
+Point3 = tuple[Metres, Metres, Metres]
 
 
 class ScanCreate(InputModel):
@@ -26,6 +31,19 @@ class ScanCreate(InputModel):
     )
     compression_scale: float = Field(
         default=1.0, ge=0.2, le=1.5, description="Compressions this many times as far above the contact level."
+    )
+    start_m: Point3 | None = Field(
+        default=None,
+        description="Start point (x, y, z) m, robot base frame. Robot sim: default the preset's scan start; a real "
+        "robot needs it (GET /robots/{robot}/pose reads the hand-guided probe).",
+    )
+    end_m: Point3 | None = Field(
+        default=None,
+        description="End point (x, y, z) m, robot base frame. Robot sim: default along the vein over the model's "
+        "path length; a real robot needs it. The path may be at most 20 % longer than the model's.",
+    )
+    via_m: list[Point3] = Field(
+        default_factory=list, max_length=20, description="Points (x, y, z) m the path passes, in order."
     )
 
 

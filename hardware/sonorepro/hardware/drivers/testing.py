@@ -20,7 +20,8 @@ import datetime
 import struct
 import textwrap
 import threading
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,10 +36,20 @@ class FakeURController:
     Attributes are the controller's state (``tcp_pose`` ``[x, y, z, rx, ry, rz]``, ``tcp_force`` (6,), ``q`` (6,),
     ``safety_mode`` as ``getSafetyMode`` reports it: 1 normal, 3 protective stop, 7 robot emergency stop) and
     ``calls``: every method called on either interface, in order, as ``(interface, name, args)``.
+
+    ``wrench_at``, when given, is the environment: it maps a TCP pose (``[x, y, z, rx, ry, rz]``) to the raw F/T
+    reading (6,) in ``base`` (N, N·m), so ``getActualTCPForce`` reflects where the servo stream put the probe
+    (``tcp_force`` is then unused) and ``zeroFtSensor`` subtracts the reading at the pose it is called in, as the
+    real sensor's zeroing does. ``steady`` is the controller's steady clock that ``initPeriod`` reads and
+    ``waitPeriod`` advances by one period (simulated: nothing sleeps); ``monotonic_ns`` reads it, for a driver's
+    ``clock_ns`` so that its stamps and the loop's timing run on the same simulated time.
     """
 
     tcp_pose: list[float] = field(default_factory=lambda: [0.4, 0.0, 0.3, 3.14159, 0.0, 0.0])
     tcp_force: list[float] = field(default_factory=lambda: [0.0] * 6)
+    wrench_at: Callable[[list[float]], Sequence[float]] | None = None
+    steady: datetime.timedelta = field(default_factory=datetime.timedelta)
+    epoch_ns: int = field(default_factory=time.monotonic_ns)
     q: list[float] = field(default_factory=lambda: [0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
     safety_mode: int = 1
     robot_mode: int = 7
@@ -48,6 +59,7 @@ class FakeURController:
     refuse_connection: bool = False
     calls: list[tuple[str, str, tuple[Any, ...]]] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _ft_offset: list[float] = field(default_factory=lambda: [0.0] * 6, repr=False)
     # The classes to hand to the driver as its factories (Any: they stand in for ur-rtde's untyped pybind classes).
     RTDEControlInterface: Any = field(init=False, repr=False)
     RTDEReceiveInterface: Any = field(init=False, repr=False)
@@ -93,6 +105,24 @@ class FakeURController:
         if not self.link_up:
             raise RuntimeError("RTDE is not connected")
 
+    def monotonic_ns(self) -> int:
+        """The steady clock in ns (``epoch_ns`` plus ``steady``): a ``clock_ns`` for the driver."""
+        return self.epoch_ns + self.steady // datetime.timedelta(microseconds=1) * 1000
+
+    def measured_wrench(self) -> list[float]:
+        """What ``getActualTCPForce`` reports now: ``wrench_at`` the TCP pose minus the zeroing, else ``tcp_force``."""
+        if self.wrench_at is None:
+            return list(self.tcp_force)
+        raw = [float(v) for v in self.wrench_at(list(self.tcp_pose))]
+        return [value - offset for value, offset in zip(raw, self._ft_offset, strict=True)]
+
+    def zero_ft_sensor(self) -> None:
+        """Zero the F/T reading at the current pose (``zeroFtSensor``)."""
+        if self.wrench_at is None:
+            self.tcp_force = [0.0] * 6
+        else:
+            self._ft_offset = [float(v) for v in self.wrench_at(list(self.tcp_pose))]
+
 
 def _control_class(controller: FakeURController) -> type:
     class RTDEControlInterface:
@@ -104,7 +134,7 @@ def _control_class(controller: FakeURController) -> type:
             controller.record("control", "__init__", (hostname, frequency))
             if controller.refuse_connection or controller.safety_mode != 1:
                 raise RuntimeError("Failed to start control script, before timeout")
-            self._steady = datetime.timedelta(0)
+            self._period = datetime.timedelta(seconds=1.0 / frequency if frequency > 0 else 0.002)
 
         def isConnected(self) -> bool:
             return controller.link_up
@@ -138,17 +168,17 @@ def _control_class(controller: FakeURController) -> type:
 
         def initPeriod(self) -> datetime.timedelta:
             controller.record("control", "initPeriod", ())
-            return self._steady
+            return controller.steady
 
         def waitPeriod(self, t_cycle_start: datetime.timedelta) -> None:
             controller.record("control", "waitPeriod", (t_cycle_start,))
             # Simulated steady clock: the period passes without sleeping.
-            self._steady = t_cycle_start + datetime.timedelta(milliseconds=2)
+            controller.steady = max(controller.steady, t_cycle_start + self._period)
 
         def zeroFtSensor(self) -> bool:
             controller.record("control", "zeroFtSensor", ())
             controller.require_link()
-            controller.tcp_force = [0.0] * 6
+            controller.zero_ft_sensor()
             return controller.safety_mode == 1
 
         def moveL(
@@ -160,6 +190,7 @@ def _control_class(controller: FakeURController) -> type:
                 return False
             controller.tcp_pose = list(pose)
             controller.controller_time_s += 1.0
+            controller.steady += datetime.timedelta(seconds=1.0)  # a blocking move takes time
             return True
 
     return RTDEControlInterface
@@ -198,7 +229,7 @@ def _receive_class(controller: FakeURController) -> type:
 
         def getActualTCPForce(self) -> list[float]:
             controller.require_link()
-            return list(controller.tcp_force)
+            return controller.measured_wrench()
 
         def getActualQ(self) -> list[float]:
             controller.require_link()

@@ -1,0 +1,103 @@
+"""Scans on the simulated robot: the simulated patient a request names, its default scan path, and the devices of
+a :class:`~sonorepro.hardware.simulator.world.SimWorld` of that patient.
+
+Imported only when the simulator is used, so the server runs without the simulator modules installed.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import TYPE_CHECKING
+
+from sonorepro.services.errors import InvalidInputError
+from sonorepro.services.robots import Point, Quaternion
+from sonorepro.services.scan_devices import ScanDevices
+
+if TYPE_CHECKING:
+    from sonorepro.hardware.simulator.patients import PatientModel, Thrombus
+    from sonorepro.services.scans import ScanRequest
+
+
+def _thrombus(spec: str | None) -> Thrombus | None:
+    if spec is None:
+        return None
+    from sonorepro.hardware.simulator import Thrombus
+
+    try:
+        at_mm, length_mm = (float(part) for part in spec.split(":"))
+    except ValueError as error:
+        raise InvalidInputError(
+            f"sim_thrombus must be AT_MM:LENGTH_MM (e.g. 40:15), got {spec!r}", field="sim_thrombus"
+        ) from error
+    return Thrombus(at_mm=at_mm, length_mm=length_mm)
+
+
+def sim_patient_model(name: str, thrombus: str | None = None) -> PatientModel:
+    """The simulated patient preset ``name``, with the thrombus ``AT_MM:LENGTH_MM`` when given.
+
+    Raises
+    ------
+    InvalidInputError
+        Unknown preset (field ``sim_patient``) or a thrombus off the vein (field ``sim_thrombus``).
+    """
+    from sonorepro.hardware.simulator.patients import PatientModelError, patient_preset
+
+    try:
+        patient = patient_preset(name)
+    except PatientModelError as error:
+        raise InvalidInputError(str(error), field="sim_patient") from error
+    clot = _thrombus(thrombus)
+    if clot is None:
+        return patient
+    try:
+        return patient.with_thrombus(clot)
+    except PatientModelError as error:
+        raise InvalidInputError(str(error), field="sim_thrombus") from error
+
+
+def sim_default_points(
+    sim_patient: str, model_path_length_m: float, *, start_m: Point | None = None, end_m: Point | None = None
+) -> tuple[Point, Point]:
+    """``start_m`` and ``end_m`` with the defaults of ``sim_patient`` for those not given: the preset's scan start,
+    and from the start along the vein (base +x) over the model's path length, at most the vein's length."""
+    patient = sim_patient_model(sim_patient)
+    if start_m is None:
+        x, y, z = patient.scan_start
+        start_m = (float(x), float(y), float(z))
+    if end_m is None:
+        length = min(float(model_path_length_m), float(patient.scan_length_m))
+        end_m = (start_m[0] + length, start_m[1], start_m[2])
+    return start_m, end_m
+
+
+def sim_probe_rest_pose(sim_patient: str) -> tuple[Point, Quaternion]:
+    """Where the simulated probe rests between scans: on the preset's scan start, pointing into the patient."""
+    from sonorepro.hardware.simulator.world import PROBE_DOWN
+
+    x, y, z = sim_patient_model(sim_patient).scan_start
+    w, qx, qy, qz = (float(v) for v in PROBE_DOWN)
+    return (float(x), float(y), float(z)), (w, qx, qy, qz)
+
+
+@contextmanager
+def sim_devices(request: ScanRequest) -> Iterator[ScanDevices]:
+    """The connected robot and ultrasound of a world of the request's simulated patient; disconnected on exit."""
+    from sonorepro.hardware.simulator.world import SimWorld
+
+    options = request.options
+    patient = sim_patient_model(options.sim_patient, options.sim_thrombus)
+    world = SimWorld(patient, seed=options.seed, realtime=request.sim_realtime)
+    try:
+        world.robot.connect()
+        world.ultrasound.connect()
+        ground_truth = {"patient": patient.name, "thrombus": options.sim_thrombus, "seed": options.seed}
+        yield ScanDevices(
+            robot=world.robot,
+            ultrasound=world.ultrasound,
+            metadata={"source": "sim", "sim_ground_truth": json.dumps(ground_truth)},
+        )
+    finally:
+        world.ultrasound.disconnect()
+        world.robot.disconnect()
