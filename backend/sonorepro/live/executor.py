@@ -39,24 +39,31 @@ class _LiveTee:
         return getattr(self._hub, name)
 
 
-def sim_plan(request: ScanRequest) -> ScenePlan | None:
-    """The path a simulated scan follows (as ``sonorepro.services.scan_runtime`` plans it), or None off the sim."""
-    if request.robot != "sim":
+def scene_plan(request: ScanRequest) -> ScenePlan | None:
+    """The path the scan follows, through the points the clinician set or confirmed (``ScanOptions.start_m``, via
+    points, ``end_m``), on the simulated patient's surface or, on a real robot, the skin height at the start point.
+    None when the request carries no points (a caller that bypassed the scan manager)."""
+    o = request.options
+    if o.start_m is None or o.end_m is None:
         return None
-    from sonorepro.hardware.simulator import patient_preset
-    from sonorepro.learning.model import ForceModel
+    corners = np.array([o.start_m, *o.via_m, o.end_m], dtype=float)
+    # Evenly spaced along the path: the scene colours progress by segment, so the segments must be of equal length.
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(corners, axis=0), axis=1))])
+    at = np.linspace(0.0, along[-1], 50)
+    path = np.column_stack([np.interp(at, along, corners[:, k]) for k in range(3)])
+    surface_z = float(path[0, 2])
+    if request.robot == "sim":
+        from sonorepro.hardware.simulator import patient_preset
 
-    patient = patient_preset(request.options.sim_patient)
-    length = min(float(ForceModel.load(request.model_path).path_length_m), float(patient.scan_length_m))
-    start = np.asarray(patient.scan_start, dtype=float)
-    return ScenePlan.straight(start, start + np.array([length, 0.0, 0.0]), float(patient.surface_z))
+        surface_z = float(patient_preset(o.sim_patient).surface_z)
+    return ScenePlan(path, surface_z)
 
 
 def with_live_view(executor: ScanExecutor, live: LiveView) -> ScanExecutor:
     """``executor`` with its telemetry also shown in ``live``."""
 
     def run(request: ScanRequest) -> ScanOutcome:
-        plan = sim_plan(request)
+        plan = scene_plan(request)
         if plan is not None:
             live.set_plan(plan)
         tee = cast(TelemetryHub, _LiveTee(request.hub, live))

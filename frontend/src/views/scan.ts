@@ -193,7 +193,7 @@ export const scanSetupView: View = async ({ params, query, main }) => {
   refresh();
   const length = typeof model.metrics.path_length_m === "number" ? model.metrics.path_length_m * 1000 : null;
   const describePath = h("p", {}, `The robot follows the model's reference path: from the recorded start point along the vein for ${fmt(length, 0, "mm")}, `,
-    `about ${fmt(model.metrics.duration_s, 0, "s")}, stopping at ${model.metrics.pauses ?? 0} compression sites.`);
+    `about ${fmt(model.metrics.duration_s, 0, "s")}, pressing at ${model.metrics.compression_sites ?? "–"} compression sites.`);
   const form = h(
     "form",
     {
