@@ -215,3 +215,21 @@ def test_a_probe_left_on_the_skin_is_lifted_before_it_moves_to_the_start(kit, wo
     first_across = int(np.argmax(crossing))
     assert targets[first_across, 2] >= start[2] + config.hover_m - config.settle_tolerance_m - 1e-6
     assert np.all(np.abs(targets[:first_across, 1] - here[1]) < 1e-6)  # the lift is straight up
+
+
+def test_a_robot_state_that_stops_updating_is_recorded_once_and_the_watchdog_ends_the_scan(
+    kit, world, plan_for, tmp_path
+) -> None:
+    # Ticks without a new robot sample must not write rows stamped like the last one (the file refuses them, which
+    # used to end the scan as a recorder failure); the stale-sensor watchdog is what stops it.
+    from sonorepro.control import SafetyKind
+
+    path = tmp_path / "scan.mcap"
+    robot = kit.FaultyRobot(world, kit.Faults(stale_at_s=world.elapsed_s + 1.5))
+    with RecordingWriter(path, {"kind": "scan", "patient": "P-TEST", "source": "sim"}) as writer:
+        result = run_scan(robot, ConstantProfile(6.0, 2.0, 0.02), plan_for(world, 0.02), ControlConfig(), writer=writer)
+    assert [e.kind for e in result.safety_events if e.stops] == [SafetyKind.STALE_SENSOR]
+    assert result.stats["recording_failed"] == 0.0
+    recording = read_recording(path)
+    assert np.all(np.diff(recording.robot.t_ns) > 0)
+    assert recording.robot.t_ns.size < result.ticks  # the stale ticks wrote nothing

@@ -217,6 +217,7 @@ class _Scan:
         self.supervisor = SafetySupervisor(config.safety, config.period_s)
         self.events: list[SafetyEvent] = []
         self.ticks = 0
+        self.last_recorded_ns: int | None = None  # the robot state last written (a state is written once)
         self.scan_start_ns: int | None = None
         self.scan_end_ns: int | None = None
         self.telemetry_every = max(1, round(config.rate_hz / config.telemetry_rate_hz))
@@ -274,7 +275,11 @@ class _Scan:
         progress: float,
         phase: Phase,
     ) -> None:
-        if self.writer is not None:
+        # A tick that got no new robot state (the robot's sample is late; the stale-sensor watchdog bounds how long)
+        # writes nothing: the recording keeps one row per robot sample, in strictly increasing time.
+        fresh = self.last_recorded_ns is None or state.t_ns > self.last_recorded_ns
+        if self.writer is not None and fresh:
+            self.last_recorded_ns = state.t_ns
             pose = state.tcp_pose
             self.writer.write_robot(
                 state.t_ns,
