@@ -83,7 +83,7 @@ class Settings(BaseSettings):
         default=120.0, gt=0, description="How long a simulated live take keeps recording after the sweep is done."
     )
     # Issue 6 asks for at least 15 ultrasound frames per second in the browser.
-    telemetry_image_hz: float = Field(default=15.0, gt=0, description="Ultrasound frames per second sent to browsers.")
+    telemetry_image_hz: float = Field(default=20.0, gt=0, description="Ultrasound frames per second sent to browsers.")
     live_view: bool = Field(default=True, description="Run the live 3D view (viser on 127.0.0.1, reached via /live).")
     live_view_port: int = Field(default=0, ge=0, le=65535, description="Loopback port of the live view; 0 picks one.")
     frontend_dist: Path | None = Field(default=None, description="Built browser UI; default frontend/dist.")

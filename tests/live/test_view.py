@@ -12,7 +12,7 @@ import pytest
 import viser
 import websockets
 
-from sonorepro.live import LiveView, LiveViewError, ScenePlan
+from sonorepro.live import LiveView, LiveViewError, ProbeSample, ScenePlan
 from sonorepro.live.scene import ARROW_M_PER_N
 
 
@@ -133,3 +133,24 @@ def test_several_browsers_watch_at_once(live: LiveView, sample: type) -> None:
     # In a thread of its own: another test's browser driver may own this thread's event loop.
     with ThreadPoolExecutor(1) as pool:
         pool.submit(asyncio.run, scenario()).result()
+
+
+def test_a_hand_held_probe_is_drawn_without_the_arm_and_without_a_target(
+    live: LiveView, sample: type, wait_until: Callable[..., None]
+) -> None:
+    live.set_plan(ScenePlan.straight([0.40, 0.0, 0.10], [0.50, 0.0, 0.10], 0.10))
+    scene = live._scene
+    position = np.array([0.43, 0.002, 0.097])
+    for i in range(60):  # 0.6 s of a take at 100 Hz
+        live.publish(ProbeSample(10_000_000 * i, 4.0, 0.3, position, np.array([0.0, 1.0, 0.0, 0.0])))
+    wait_until(lambda: "hand-held probe" in scene.status.content and len(scene.plot.data[0]) >= 25)
+    assert not scene.robot_root.visible
+    np.testing.assert_allclose(scene.probe.position, position)
+    _, upper, lower, target, measured = (np.asarray(c) for c in scene.plot.data)
+    for column in (target, upper, lower):  # no model: drawn as gaps
+        assert np.all(np.isnan(column))
+    np.testing.assert_allclose(measured, 4.0)
+    # The next scan's robot state brings the arm back.
+    live.publish(sample(t_ns=2_000_000_000))
+    wait_until(lambda: "target" in scene.status.content)
+    assert scene.robot_root.visible

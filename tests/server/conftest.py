@@ -8,6 +8,7 @@ connection error propagates), never skip.
 from __future__ import annotations
 
 import io
+import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -18,11 +19,13 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
+from sqlalchemy.orm import Session
 
 from sonorepro.api.app import create_app
 from sonorepro.services import users
 from sonorepro.services.context import ServerContext, build_context
 from sonorepro.settings import Settings
+from sonorepro.store.models import User
 
 PG_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 REDIS_URL = "redis://127.0.0.1:6379/0"
@@ -106,6 +109,10 @@ class Server:
     def auth(self, role: str) -> dict[str, str]:
         return {"Authorization": f"Bearer {self.tokens[role]}"}
 
+    def poll(self, url: str, done: Callable[[dict], bool], timeout_s: float = 120.0) -> dict:
+        """GET ``url`` as the clinician until ``done`` (see ``poll``)."""
+        return poll(lambda u: self.client.get(u, headers=self.auth("clinician")).json(), url, done, timeout_s)
+
     def new_patient(self, role: str = "clinician") -> str:
         code = f"P-{uuid.uuid4().hex[:10]}"
         response = self.client.post("/api/v1/patients", json={"code": code}, headers=self.auth(role))
@@ -167,6 +174,34 @@ def colect_csv(seed: int = 0, *, duration_s: float = 6.0, rate_hz: float = 1000.
 @pytest.fixture
 def make_csv() -> Callable[..., bytes]:
     return colect_csv
+
+
+def approved_demonstrations(
+    db: Session, context: ServerContext, actor: User, patient_id: uuid.UUID, count: int
+) -> list[uuid.UUID]:
+    """``count`` CoLeCT takes (``colect_csv(seed)``) uploaded for the patient and approved by ``actor``."""
+    from sonorepro.services import demonstrations
+
+    ids = []
+    for seed in range(count):
+        upload = demonstrations.Upload(f"take{seed}.csv", "text/csv", io.BytesIO(colect_csv(seed)))
+        demo = demonstrations.upload_demonstration(
+            db, context.blobs, actor, patient_id, upload, max_bytes=10**8, scratch_dir=context.settings.data_dir
+        )
+        demonstrations.approve(db, actor, demo.id, PASSWORD)
+        ids.append(demo.id)
+    return ids
+
+
+def poll(get: Callable[[str], dict], url: str, done: Callable[[dict], bool], timeout_s: float = 120.0) -> dict:
+    """``get(url)`` every 0.1 s until ``done`` says yes (then that body), failing after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        body = get(url)
+        if done(body):
+            return body
+        assert time.monotonic() < deadline, f"{url} stuck: {body}"
+        time.sleep(0.1)
 
 
 def blob_files(settings: Settings) -> list[Path]:

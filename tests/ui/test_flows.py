@@ -82,8 +82,15 @@ def test_sonographer_records_approves_and_trains(
         if framable(page):
             page.frame_locator("#live-frame").locator("canvas").first.wait_for(timeout=60_000)
             page.wait_for_timeout(3000)  # software WebGL: let the client draw its first frames
-        w.shot("02a-record-live")
-        page.click("#stop-recording")
+            wait_js(page, "window.sonoreproRecording.stats.decoded > 2")  # ultrasound shown, not only received
+            w.shot("02a-record-live")
+            # Escape stops the take while the focus is inside the 3D view (the frame forwards it to the page).
+            page.locator("#live-frame").focus()
+            assert page.evaluate("() => document.activeElement && document.activeElement.id") == "live-frame"
+            page.keyboard.press("Escape")
+        else:
+            w.shot("02a-record-live")
+            page.keyboard.press("Escape")  # Escape stops the take like STOP
         page.wait_for_selector("#quality")
         assert page.locator("#quality li").count() == 4
         w.shot("02b-record-live-review")
@@ -93,6 +100,9 @@ def test_sonographer_records_approves_and_trains(
         page.select_option("#scenario", "compression")
         page.click("#start-recording")
         wait_js(page, "window.sonoreproRecording && window.sonoreproRecording.stats.states > 20", 120)
+        # Kept only once the probe has been on the patient a while: a take without contact cannot be kept.
+        page.wait_for_selector("#q-contact.ok", timeout=120_000)
+        page.wait_for_timeout(1500)
         page.click("#stop-recording")
         page.wait_for_selector("#live-recording #quality")
         page.click("#keep")
@@ -152,6 +162,11 @@ def _start_scan(page: Any, patient_id: str, cap_n: str = "", scale: str = "") ->
     page.click("#to-scan")
     page.wait_for_selector("#start-scan")
     assert page.locator("#start-scan").is_disabled()  # nothing moves before the confirmation
+    if page.locator("#scan-points").count():  # the server takes start and end points (issue 6)
+        assert page.input_value("#start-x") != ""  # pre-filled with the simulated preset's path
+        page.click("#start-from-probe")
+        page.wait_for_selector("#pose-note >> text=scan start")
+        assert re.search(r"Path \d+\.\d mm", page.inner_text("#path-length"))
     page.check("#confirm")
     page.click("#start-scan")
     page.wait_for_url(re.compile(rf"#/scans/{ID}$"))
@@ -188,8 +203,9 @@ def test_clinician_reviews_watches_aborts_completes_and_reads_report(
 
     # A scan aborted with STOP: the robot state says so and the report shows the abort.
     _start_scan(page, patient_id)
-    # STOP as soon as the robot moves: the simulated robot runs unpaced and can finish a short scan in seconds.
-    wait_js(page, "window.sonoreproLive && window.sonoreproLive.stats.states > 2")
+    # STOP as soon as the scan page is up: the simulated robot runs unpaced and can finish a short scan in seconds
+    # (waiting for its telemetry first lost that race on a loaded machine).
+    page.wait_for_selector("#stop")
     assert page.locator("#stop").is_visible()
     page.click("#stop")
     page.wait_for_selector("#report", timeout=60_000)
@@ -211,7 +227,10 @@ def test_clinician_reviews_watches_aborts_completes_and_reads_report(
     assert page.locator("#stop").bounding_box()["y"] >= 0
     w.shot("07-scan-live")
     # The 3D view is framed in the scan page when the server's policy allows it (its loading is shown on the
-    # recording page, where the take lasts until STOP; an unpaced simulated scan can end within seconds).
+    # recording page, where the take lasts until STOP; an unpaced simulated scan can end within seconds). Without a
+    # GPU (headless here) it waits behind a button, so the ultrasound, force plot and STOP stay responsive.
+    if page.locator("#live-slot #show-3d, #show-3d").count() > 0:
+        page.click("#show-3d")
     page.wait_for_selector("#live-3d iframe#live-frame, #live-3d #live-unavailable")
     if framable(page):
         assert page.locator("#live-frame").get_attribute("src") == "/api/v1/live/"

@@ -2,7 +2,7 @@
 ultrasound image and force plot in viser's GUI, bound to 127.0.0.1 and reached by browsers only through the
 server's authenticated proxy (``sonorepro.api.routers.live``)."""
 
-from sonorepro.live.messages import LiveStats, LiveTelemetry, ScenePlan
+from sonorepro.live.messages import LiveStats, LiveTelemetry, ProbeSample, ScenePlan
 from sonorepro.live.view import LiveView, LiveViewError
 
-__all__ = ["LiveStats", "LiveTelemetry", "LiveView", "LiveViewError", "ScenePlan"]
+__all__ = ["LiveStats", "LiveTelemetry", "LiveView", "LiveViewError", "ProbeSample", "ScenePlan"]

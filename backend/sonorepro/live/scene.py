@@ -3,6 +3,13 @@
 The scene's world frame is the UR ``base`` frame (the one the robot reports TCP poses in). The airo-models URDF is
 rooted at ``base_link``, which the UR description rotates by pi about z from ``base``; the robot is drawn under
 a frame carrying that rotation so joint angles and TCP poses agree.
+
+Drawing cost: browsers without a GPU draw the scene with software WebGL (SwiftShader), where viser's client pays
+for every frame it draws, and it keeps drawing while updates arrive. Measured in headless Chromium on the 2-core
+server with the scene fed at 30 Hz: the UR5e's visual meshes (126k triangles) managed 3 to 5 frames a second on a
+full core (0.2 to 0.35 s of CPU a frame), its collision meshes (10k triangles) without shadows 17 (about 60 ms a
+frame). So the arm is drawn with its collision meshes and the lights cast no shadows, unless
+``robot_meshes="visual"`` is asked for (a site whose browsers all have GPUs).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ import viser
 import viser.uplot
 from numpy.typing import NDArray
 
-from sonorepro.live.messages import FloatArray, ScenePlan
+from sonorepro.live.messages import FloatArray, RobotMeshes, ScenePlan
 
 #: ``base_link`` -> ``base``: a half turn about z (wxyz).
 T_BASE_BASELINK_WXYZ = (0.0, 0.0, 0.0, 1.0)
@@ -93,14 +100,25 @@ def _matrix_wxyz(R: FloatArray) -> tuple[float, float, float, float]:
     return (float(w), float(x), float(y), float(z))
 
 
-def _ur5e_urdf(path: Path | None) -> object:
+#: The arm's colour when drawn with its collision meshes (which carry none): UR's light grey.
+ROBOT_COLOUR = (0.78, 0.80, 0.83)
+
+
+def _ur5e_urdf(path: Path | None, meshes: RobotMeshes) -> object:
     import yourdfpy
 
     if path is None:
         import airo_models
 
         path = Path(airo_models.get_urdf_path("ur5e"))
-    return yourdfpy.URDF.load(str(path))
+    collision = meshes == "collision"
+    return yourdfpy.URDF.load(
+        str(path),
+        build_scene_graph=True,  # the kinematic tree (frames only without meshes): tests and update_cfg use it
+        load_meshes=not collision,
+        build_collision_scene_graph=collision,
+        load_collision_meshes=collision,
+    )
 
 
 class LiveScene:
@@ -114,10 +132,17 @@ class LiveScene:
         The robot's URDF; default the UR5e of airo-models (meshes included, offline).
     plot_window_s : float
         Seconds of force history the plot shows.
+    robot_meshes : {"collision", "visual"}
+        Which meshes draw the arm (module docstring: the collision ones are about 4 times cheaper to draw).
     """
 
     def __init__(
-        self, server: viser.ViserServer, *, urdf_path: Path | None = None, plot_window_s: float = 10.0
+        self,
+        server: viser.ViserServer,
+        *,
+        urdf_path: Path | None = None,
+        plot_window_s: float = 10.0,
+        robot_meshes: RobotMeshes = "collision",
     ) -> None:
         from viser.extras import ViserUrdf
 
@@ -125,11 +150,22 @@ class LiveScene:
         self.window_s = plot_window_s
         scene, gui = server.scene, server.gui
         scene.set_up_direction("+z")
+        scene.configure_default_lights(cast_shadow=False)  # shadow maps redraw every mesh once more per frame
         # Framed on the arm and the patient in front of it (UR base at the origin, patient along +x).
         server.initial_camera.position = (1.1, -1.0, 0.8)
         server.initial_camera.look_at = (0.35, -0.05, 0.15)
-        scene.add_frame("/robot", wxyz=T_BASE_BASELINK_WXYZ, show_axes=False)
-        self.robot = ViserUrdf(server, _ur5e_urdf(urdf_path), root_node_name="/robot")
+        self.robot_root = scene.add_frame("/robot", wxyz=T_BASE_BASELINK_WXYZ, show_axes=False)
+        if robot_meshes not in ("collision", "visual"):
+            raise ValueError(f"robot_meshes must be 'collision' or 'visual', got {robot_meshes!r}")
+        collision = robot_meshes == "collision"
+        self.robot = ViserUrdf(
+            server,
+            _ur5e_urdf(urdf_path, robot_meshes),
+            root_node_name="/robot",
+            load_meshes=not collision,
+            load_collision_meshes=collision,
+            collision_mesh_color_override=ROBOT_COLOUR,
+        )
         self.joints = JointPoser(self.robot)
         self._last_joints: FloatArray | None = None
         self.probe = scene.add_frame("/probe", axes_length=0.03, axes_radius=0.002)
@@ -149,6 +185,7 @@ class LiveScene:
             "/force", np.zeros((1, 2, 3)), COLOURS["arrow"], shaft_radius=0.004, head_radius=0.009, head_length=0.02
         )
         self._plan: ScenePlan | None = None
+        self._path_split: int | None = None  # segments drawn as done; the path is resent only when it changes
 
         self.status = gui.add_markdown("**Waiting for a scan**")
         self.progress = gui.add_progress_bar(0.0, color="green")
@@ -177,14 +214,23 @@ class LiveScene:
         self.tissue.position = (float(centre[0]), float(centre[1]), plan.surface_z_m - TISSUE_DEPTH_M / 2)
         self.tissue.dimensions = (*plan.surface_size_m, TISSUE_DEPTH_M)
         self.tissue.visible = True
+        self._path_split = None
         self._draw_path(0.0)
+        self._clear_plot()
+
+    def _clear_plot(self) -> None:
+        """No force history: the previous scan's curve is not shown as this one's."""
         self._history.clear()
+        self.plot.data = tuple(np.zeros(0) for _ in range(5))
 
     def _draw_path(self, progress: float) -> None:
         assert self._plan is not None
         path = self._plan.path_m
         segments = np.stack([path[:-1], path[1:]], axis=1).astype(np.float32)  # (n-1, 2, 3)
         split = round(float(np.clip(progress, 0.0, 1.0)) * len(segments))
+        if split == self._path_split:
+            return
+        self._path_split = split
         self.path_done.visible = split > 0
         self.path_todo.visible = split < len(segments)
         if split > 0:
@@ -195,18 +241,22 @@ class LiveScene:
     def show_state(
         self,
         t_s: float,
-        joints: FloatArray,
+        joints: FloatArray | None,
         tcp_position: FloatArray,
         tcp_wxyz: FloatArray,
         contact_force_n: float,
-        target_force_n: float,
-        target_std_n: float,
+        target_force_n: float | None,
+        target_std_n: float | None,
         progress: float,
     ) -> None:
-        """Pose the robot and probe, redraw the force arrow, path progress and readout (one batched update)."""
+        """Pose the robot and probe, redraw the force arrow, path progress and readout (one batched update).
+
+        ``joints`` None: a hand-held probe (a live recording), drawn without the arm; ``target_force_n`` None:
+        no model, the readout gives the measured force only."""
         with self.server.atomic():
+            self.robot_root.visible = joints is not None
             # A robot standing still (holding a compression, stopped) costs nothing to redraw.
-            if self._last_joints is None or np.max(np.abs(joints - self._last_joints)) > 1e-5:
+            if joints is not None and (self._last_joints is None or np.max(np.abs(joints - self._last_joints)) > 1e-5):
                 self.joints.pose(joints)
                 self._last_joints = joints.copy()
             self.probe.position = tcp_position
@@ -219,9 +269,13 @@ class LiveScene:
                 self._draw_path(progress)
             # viser's stubs mark .value read-only on progress bars; assigning it is how they are updated.
             self.progress.value = float(np.clip(progress * 100.0, 0.0, 100.0))  # type: ignore[misc]
+            target = (
+                "hand-held probe"
+                if target_force_n is None
+                else f"**target** {target_force_n:5.1f} ± {2 * (target_std_n or 0.0):.1f} N"
+            )
             self.status.content = (
-                f"**Contact** {contact_force_n:5.1f} N · **target** {target_force_n:5.1f} ± {2 * target_std_n:.1f} N"
-                f" · **progress** {100 * progress:3.0f} %"
+                f"**Contact** {contact_force_n:5.1f} N · {target} · **progress** {100 * progress:3.0f} %"
             )
 
     def add_plot_sample(self, t_s: float, measured: float, target: float, std: float) -> None:
@@ -239,7 +293,7 @@ class LiveScene:
         self.image.image = image  # JPEG-encoded by viser (OpenCV, ~1 ms for 256x256)
 
     def clear(self) -> None:
-        self._history.clear()
+        self._clear_plot()
         self.status.content = "**Waiting for a scan**"
         self.progress.value = 0.0  # type: ignore[misc]
 

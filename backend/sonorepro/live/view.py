@@ -2,9 +2,13 @@
 
 The control loop calls :meth:`LiveView.publish` at its own rate (500 Hz on the UR5e) from its own thread. That call
 only swaps the newest sample into a one-slot mailbox and returns: it never waits for viser, a browser or a lock held
-across I/O. The render thread wakes at ``scene_hz``, takes whatever is newest and draws it; samples that were
-overwritten before being drawn are counted as dropped, never queued, so a slow browser cannot delay the robot or
-show stale state. Ultrasound frames go the same way at ``image_hz``.
+across I/O. The render thread draws whatever is newest at most ``scene_hz`` times a second (a
+:class:`~sonorepro.services.telemetry.RateBudget`, so 25 fps frames under a 25 Hz budget are not halved by timer
+jitter); samples that were overwritten before being drawn are counted as dropped, never queued, so a slow browser
+cannot delay the robot or show stale state. Ultrasound frames go the same way at ``image_hz``.
+
+The same view shows a live recording: a hand-held probe (:class:`~sonorepro.live.messages.ProbeSample`, no robot
+and no model), with the arm hidden and the measured force only.
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sonorepro.live.messages import FloatArray, LiveStats, LiveTelemetry, LiveViewError, ScenePlan
+from sonorepro.live.messages import FloatArray, LiveStats, LiveTelemetry, LiveViewError, RobotMeshes, ScenePlan
+from sonorepro.services.telemetry import RateBudget
 
 LOOPBACK = "127.0.0.1"
 log = logging.getLogger(__name__)
@@ -28,12 +33,12 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class _State:
     t_s: float
-    joints: FloatArray
+    joints: FloatArray | None  # None: a hand-held probe, no robot
     tcp_position: FloatArray
     tcp_wxyz: FloatArray
     contact_force_n: float
-    target_force_n: float
-    target_std_n: float
+    target_force_n: float | None  # None: no model (a live recording)
+    target_std_n: float | None
     progress: float
 
 
@@ -44,15 +49,20 @@ def _vector(value: ArrayLike, size: int, name: str) -> FloatArray:
     return array
 
 
+def _optional(value: float | None) -> float | None:
+    return None if value is None else float(value)
+
+
 def _state(telemetry: LiveTelemetry) -> _State:
+    joints = telemetry.joint_positions
     return _State(
         t_s=float(telemetry.t_ns) * 1e-9,
-        joints=_vector(telemetry.joint_positions, 6, "joint_positions"),
+        joints=None if joints is None else _vector(joints, 6, "joint_positions"),
         tcp_position=_vector(telemetry.tcp_position, 3, "tcp_position"),
         tcp_wxyz=_vector(telemetry.tcp_orientation, 4, "tcp_orientation"),
         contact_force_n=float(telemetry.contact_force_n),
-        target_force_n=float(telemetry.target_force_n),
-        target_std_n=float(telemetry.target_std_n),
+        target_force_n=_optional(telemetry.target_force_n),
+        target_std_n=_optional(telemetry.target_std_n),
         progress=float(telemetry.progress),
     )
 
@@ -76,6 +86,9 @@ class LiveView:
         Seconds of force history shown.
     urdf_path : Path or None
         The robot's URDF (default: airo-models' UR5e).
+    robot_meshes : {"collision", "visual"}
+        Which of its meshes draw the arm (``sonorepro.live.scene``: the collision ones, unless every browser
+        that watches has a GPU).
     """
 
     def __init__(
@@ -89,6 +102,7 @@ class LiveView:
         plot_sample_hz: float = 50.0,
         plot_window_s: float = 10.0,
         urdf_path: Path | None = None,
+        robot_meshes: RobotMeshes = "collision",
     ) -> None:
         if host != LOOPBACK:
             raise LiveViewError(f"the live view binds to {LOOPBACK} only (got {host!r}); browsers use the proxy")
@@ -99,7 +113,10 @@ class LiveView:
             raise LiveViewError(f"port must be 0..65535, got {port}")
         self._requested_port = port
         self._urdf_path = urdf_path
-        self._periods = {"scene": 1.0 / scene_hz, "image": 1.0 / image_hz, "plot": 1.0 / plot_hz}
+        if robot_meshes not in ("collision", "visual"):
+            raise LiveViewError(f"robot_meshes must be 'collision' or 'visual', got {robot_meshes!r}")
+        self._robot_meshes: RobotMeshes = robot_meshes
+        self._rates = {"scene": scene_hz, "image": image_hz, "plot": plot_hz}
         self._plot_sample_ns = int(1e9 / plot_sample_hz)
         self._plot_window_s = plot_window_s
         self._lock = threading.Lock()  # guards the mailboxes and counters only; never held during drawing
@@ -126,7 +143,12 @@ class LiveView:
 
         self._server = viser.ViserServer(host=LOOPBACK, port=self._requested_port, verbose=False)
         try:
-            self._scene = LiveScene(self._server, urdf_path=self._urdf_path, plot_window_s=self._plot_window_s)
+            self._scene = LiveScene(
+                self._server,
+                urdf_path=self._urdf_path,
+                plot_window_s=self._plot_window_s,
+                robot_meshes=self._robot_meshes,
+            )
         except Exception:
             self._server.stop()
             raise
@@ -196,7 +218,9 @@ class LiveView:
             self._counts["sd"] += int(dropped)
             if self._last_sample_ns is None or t_ns - self._last_sample_ns >= self._plot_sample_ns:
                 self._last_sample_ns = t_ns
-                self._samples.append((state.t_s, state.contact_force_n, state.target_force_n, state.target_std_n))
+                target = np.nan if state.target_force_n is None else state.target_force_n
+                std = np.nan if state.target_std_n is None else state.target_std_n
+                self._samples.append((state.t_s, state.contact_force_n, target, std))
         return not dropped
 
     def publish_frame(self, image: ArrayLike) -> bool:
@@ -242,13 +266,13 @@ class LiveView:
                 self._stop.wait(1.0)
 
     def _render_until_stopped(self) -> None:
-        due = dict.fromkeys(self._periods, 0.0)
-        tick = min(self._periods.values()) / 2
+        budgets = {name: RateBudget(hz) for name, hz in self._rates.items()}
+        tick = 0.5 / max(self._rates.values())
         scene = self._scene
         plot_dirty = False  # samples received but not yet drawn: drawn when the plot's turn comes
         while not self._stop.wait(tick):
             now = time.monotonic()
-            plan, clear, state, frame, samples = self._take(now >= due["scene"], now >= due["image"])
+            plan, clear, state, frame, samples = self._take(budgets["scene"].ready(now), budgets["image"].ready(now))
             if clear:
                 scene.clear()
             if plan is not None:
@@ -264,18 +288,17 @@ class LiveView:
                     state.target_std_n,
                     state.progress,
                 )
-                due["scene"] = now + self._periods["scene"]
+                budgets["scene"].spend(now)
                 self._count("ss")
             for sample in samples:
                 scene.add_plot_sample(*sample)
             plot_dirty = plot_dirty or bool(samples)
-            if plot_dirty and now >= due["plot"]:
+            if plot_dirty and budgets["plot"].admit(now):
                 scene.show_plot()
                 plot_dirty = False
-                due["plot"] = now + self._periods["plot"]
             if frame is not None:
                 scene.show_image(frame)
-                due["image"] = now + self._periods["image"]
+                budgets["image"].spend(now)
                 self._count("fs")
 
     def _count(self, key: str) -> None:

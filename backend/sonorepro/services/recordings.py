@@ -8,12 +8,18 @@ sends force, tracking and thinned ultrasound frames to the session's :class:`Tel
 stop takes effect (the take drains its sensors every 20 ms of simulated time; the next drain after a stop
 request ends the take, and the file is closed properly). Like a real take it ends when the operator stops it:
 after the sweep the hand holds the probe in the air and the sensors keep streaming, for at most
-``Settings.recording_idle_limit_s``, after which the take ends by itself.
+``Settings.recording_idle_limit_s``, after which the take ends by itself. The simulated hand works in simulated
+time; with ``Settings.sim_realtime`` the tee holds the take back to the wall clock (:class:`_WallPacer`), so it
+is watched at the pace of a real one.
 
 A robot holds one scan or one recording at a time (:class:`~sonorepro.services.robots.RobotReservations`,
 shared with the scan manager). Keeping a stopped recording stores it exactly like an upload
 (``sonorepro.services.demonstrations.upload_demonstration``: parse check, blob, audit); its working file lives
 in ``data_dir/recordings/rec-<id>/`` until kept or discarded.
+
+When the server runs the live 3D view (``sonorepro.live.LiveView``), a take is shown there as well: the tissue and
+the sweep the sonographer means to make, the probe where the tracker last saw it, the force arrow and the
+ultrasound (:class:`_TakeView`, fed from the same tee; the file gets exactly what it got without it).
 """
 
 from __future__ import annotations
@@ -22,11 +28,12 @@ import json
 import logging
 import shutil
 import threading
+import time
 import uuid
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -45,6 +52,10 @@ from sonorepro.store.blobs import BlobStore
 from sonorepro.store.models import Demonstration, RecordingSession, RecordingStatus, Scan, User
 from sonorepro.store.types import utcnow
 
+if TYPE_CHECKING:
+    from sonorepro.hardware.interfaces import Pose
+    from sonorepro.live import LiveView
+
 log = logging.getLogger(__name__)
 SCENARIOS = ("standard", "compression", "forearm")
 #: The simulated patient each scenario scans (the forearm scenario needs the forearm preset).
@@ -53,19 +64,123 @@ SCENARIO_PATIENT = {"standard": "phantom-b", "compression": "phantom-b", "forear
 CONTACT_N = 1.0
 #: How long ``stop`` waits for the take to close its file (s); the simulated take stops within one drain.
 STOP_WAIT_S = 30.0
+#: Probe states offered to the live 3D view per second of take (of the 1 kHz wrench stream): the view draws at
+#: most 30 a second and samples its force plot at 50 Hz, so 100 leaves it the newest without flooding it.
+LIVE_VIEW_STATE_HZ = 100.0
 
 
 class _StopRequested(Exception):  # noqa: N818 (a signal, not an error)
     """Raised inside the take's writer when a stop was requested: ends ``perform_take`` at its next drain."""
 
 
-class _LiveTake:
-    """The ``RecordingWriter`` the take writes to: records everything, shows it live, and carries the stop."""
+class _TakeView:
+    """A hand-held take in the live 3D view: the planned sweep over the tissue, then the probe where the tracker
+    last saw it (a lost sample keeps it there), the force arrow and the ultrasound.
 
-    def __init__(self, writer: Any, hub: TelemetryHub, stop: threading.Event) -> None:
+    Parameters
+    ----------
+    live : LiveView
+        The server's live view (its ``publish*`` calls never block).
+    start_m, end_m : ndarray, shape (3,), metres
+        The sweep the sonographer means to make, in ``base``; progress is the probe's way along it.
+    surface_z_m : float
+        Height of the patient's surface in ``base``.
+    T_tracker_base : Pose or None
+        Where the tracker frame puts ``base`` (None: they coincide, the simulator's default).
+    """
+
+    def __init__(
+        self,
+        live: LiveView,
+        start_m: NDArray[np.float64],
+        end_m: NDArray[np.float64],
+        surface_z_m: float,
+        *,
+        T_tracker_base: Pose | None = None,
+    ) -> None:
+        from sonorepro.live import ScenePlan
+
+        self._live = live
+        self._start = np.asarray(start_m, dtype=float)
+        sweep = np.asarray(end_m, dtype=float) - self._start
+        self._length = float(np.linalg.norm(sweep))
+        self._direction = sweep / self._length
+        self._T = T_tracker_base
+        self._pose: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._period_ns = round(1e9 / LIVE_VIEW_STATE_HZ)
+        self._last_ns: int | None = None
+        live.set_plan(ScenePlan.straight(self._start, self._start + sweep, surface_z_m))
+
+    def pose(self, position: ArrayLike, orientation_wxyz: ArrayLike, valid: bool) -> None:
+        """A tracker sample (tracker frame); only a valid one moves the drawn probe."""
+        if not valid:
+            return
+        from sonorepro import geometry
+
+        p, q = np.asarray(position, dtype=float), np.asarray(orientation_wxyz, dtype=float)
+        if self._T is not None:  # p_tracker = T.p + R_T p_base
+            inverse = geometry.conjugate(self._T.orientation)
+            p, q = geometry.rotate(inverse, p - self._T.position), geometry.multiply(inverse, q)
+        self._pose = (p, q)
+
+    def force(self, t_ns: int, contact_force_n: float) -> None:
+        """A wrench sample's contact force (N, +pressing); offered with the last tracked pose at most
+        ``LIVE_VIEW_STATE_HZ`` times per second of take (nothing before the tracker's first valid sample)."""
+        if self._pose is None or (self._last_ns is not None and t_ns - self._last_ns < self._period_ns):
+            return
+        from sonorepro.live import ProbeSample
+
+        self._last_ns = t_ns
+        position, orientation = self._pose
+        progress = float(np.clip((position - self._start) @ self._direction / self._length, 0.0, 1.0))
+        self._live.publish(ProbeSample(t_ns, contact_force_n, progress, position, orientation))
+
+    def frame(self, image: NDArray[np.uint8]) -> None:
+        self._live.publish_frame(image)
+
+
+class _WallPacer:
+    """Holds a take in simulated time back to the wall clock (``Settings.sim_realtime``), so the live view shows
+    it at the pace a sonographer scans: the simulated hand acts in simulated time (it advances the world itself),
+    and the recorder's writes wait here whenever the take's clock runs ahead of the wall clock by more than
+    ``slack_s``. The file keeps the take's own clock; only when it is written changes."""
+
+    def __init__(self, slack_s: float = 0.005) -> None:
+        self._slack_s = slack_s
+        self._origin: tuple[int, float] | None = None  # (first sample ns, wall s at it)
+
+    def wait_for(self, t_ns: int) -> None:
+        """Return once the wall clock has reached the take's ``t_ns`` (less the slack)."""
+        now = time.monotonic()
+        if self._origin is None:
+            self._origin = (t_ns, now)
+            return
+        ahead = (t_ns - self._origin[0]) / 1e9 - (now - self._origin[1])
+        if ahead > self._slack_s:
+            time.sleep(ahead)
+
+
+class _LiveTake:
+    """The ``RecordingWriter`` the take writes to: records everything, shows it live, and carries the stop.
+
+    The file is written first, always; the live 3D view (``view``, optional) is fed after it, and a failure there
+    is logged and ends only the live 3D view of this take, never the take. With ``pacer`` the take is written no
+    faster than the wall clock.
+    """
+
+    def __init__(
+        self,
+        writer: Any,
+        hub: TelemetryHub,
+        stop: threading.Event,
+        view: _TakeView | None = None,
+        pacer: _WallPacer | None = None,
+    ) -> None:
         self._writer = writer
         self._hub = hub
         self._stop = stop
+        self._view = view
+        self._pacer = pacer
         self._first_ns: int | None = None
         self._tracking_valid = False
         self._phase = ""
@@ -76,7 +191,18 @@ class _LiveTake:
             self._first_ns = t_ns
         self.last_ns = max(self.last_ns, t_ns)
 
+    def _show(self, show: Callable[[_TakeView], None]) -> None:
+        if self._view is None:
+            return
+        try:
+            show(self._view)
+        except Exception:  # the 3D view is a convenience; the take and its telemetry socket go on without it
+            log.exception("the live 3D view stopped showing this take")
+            self._view = None
+
     def write_wrench(self, t_ns: int, force: ArrayLike, torque: ArrayLike, frame: str) -> None:
+        if self._pacer is not None:
+            self._pacer.wait_for(t_ns)  # before the stop check: a stop during the wait ends the take at once
         if self._stop.is_set():
             raise _StopRequested
         self._writer.write_wrench(t_ns, force, torque, frame)
@@ -94,16 +220,19 @@ class _LiveTake:
                 "phase": self._phase,  # "done" once the sweep is over: the page asks for stop
             }
         )
+        self._show(lambda view: view.force(t_ns, contact_force))
 
     def write_pose(self, t_ns: int, position: ArrayLike, orientation_wxyz: ArrayLike, valid: bool) -> None:
         self._writer.write_pose(t_ns, position, orientation_wxyz, valid)
         self._seen(t_ns)
         self._tracking_valid = bool(valid)
+        self._show(lambda view: view.pose(position, orientation_wxyz, valid))
 
     def write_image(self, t_ns: int, image: NDArray[np.uint8], mm_per_pixel: tuple[float, float]) -> None:
         self._writer.write_image(t_ns, image, mm_per_pixel)
         self._seen(t_ns)
         self._hub.publish_image(t_ns / 1e9, image, mm_per_pixel)
+        self._show(lambda view: view.frame(image))
 
     def write_event(self, t_ns: int, kind: str, data: Mapping[str, Any]) -> None:
         self._writer.write_event(t_ns, kind, data)
@@ -164,8 +293,10 @@ class RecordingManager:
         scenario: str,
         *,
         seed: int = 0,
+        live_view: LiveView | None = None,
     ) -> RecordingSession:
-        """Start capturing on ``robot``; 409 while a scan or another recording holds it."""
+        """Start capturing on ``robot``; 409 while a scan or another recording holds it. ``live_view``: the
+        server's live 3D view, which then shows the take too."""
         patient = get_patient(db, patient_id)
         if scenario not in SCENARIOS:
             raise InvalidInputError(f"unknown scenario {scenario!r}; choose {', '.join(SCENARIOS)}", field="scenario")
@@ -203,7 +334,7 @@ class RecordingManager:
         hub = TelemetryHub(image_hz=self.settings.telemetry_image_hz)
         thread = threading.Thread(
             target=self._run,
-            args=(recording_id, patient.code, scenario, seed, stop, hub),
+            args=(recording_id, patient.code, scenario, seed, stop, hub, live_view),
             name=f"recording-{recording_id}",
             daemon=True,
         )
@@ -214,13 +345,20 @@ class RecordingManager:
         return row
 
     def _run(
-        self, recording_id: uuid.UUID, patient_code: str, scenario: str, seed: int, stop: threading.Event, hub: Any
+        self,
+        recording_id: uuid.UUID,
+        patient_code: str,
+        scenario: str,
+        seed: int,
+        stop: threading.Event,
+        hub: Any,
+        live_view: LiveView | None,
     ) -> None:
         path = self._file(recording_id)
         status, error, quality = RecordingStatus.STOPPED.value, None, None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._take(recording_id, path, patient_code, scenario, seed, stop, hub)
+            self._take(recording_id, path, patient_code, scenario, seed, stop, hub, live_view)
             quality = recording_quality(path, self.settings.force_limit_n)
         except Exception as failure:  # the session ends failed with the reason; nothing half-kept
             log.exception("recording %s failed", recording_id)
@@ -255,6 +393,7 @@ class RecordingManager:
         seed: int,
         stop: threading.Event,
         hub: TelemetryHub,
+        live_view: LiveView | None,
     ) -> None:
         from sonorepro.hardware.simulator import patient_preset
         from sonorepro.hardware.simulator.sonographer import ground_truth, outcome, perform_take, plan_take
@@ -263,7 +402,9 @@ class RecordingManager:
 
         patient = patient_preset(SCENARIO_PATIENT[scenario])
         plan = plan_take(scenario, patient, np.random.default_rng(seed))
-        world = SimWorld(patient, seed=seed, realtime=self.settings.sim_realtime)
+        # The simulated hand advances the world itself, so the world keeps simulated time; with sim_realtime the
+        # take is paced to the wall clock where it is written (_WallPacer).
+        world = SimWorld(patient, seed=seed, realtime=False)
         metadata = {
             "kind": "demonstration",
             "patient": patient_code,
@@ -275,8 +416,17 @@ class RecordingManager:
             "sim_seed": str(seed),
             "sim_ground_truth": json.dumps(ground_truth(patient, plan, patient_seed=seed)),
         }
+        view = None
+        if live_view is not None:
+            start = np.asarray(patient.scan_start, dtype=float) + np.array(
+                [plan.start_offset_m, plan.lateral_offset_m, 0]
+            )
+            end = start + np.array([plan.path_length_m, 0.0, 0.0])
+            view = _TakeView(
+                live_view, start, end, float(patient.surface_z), T_tracker_base=world.config.T_tracker_base
+            )
         with RecordingWriter(path, metadata) as writer:
-            take = _LiveTake(writer, hub, stop)
+            take = _LiveTake(writer, hub, stop, view, _WallPacer() if self.settings.sim_realtime else None)
             try:
                 result = perform_take(
                     world,

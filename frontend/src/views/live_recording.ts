@@ -6,7 +6,7 @@ import { errorBox } from "../app";
 import { fmt, h, replace } from "../dom";
 import { LiveForcePlot } from "../plots";
 import type { Demonstration, Recording, RecordingQuality, Telemetry } from "../types";
-import { liveViewPanel } from "./liveview";
+import { liveViewSlot } from "./liveview";
 
 const SCENARIOS: [string, string][] = [
   ["standard", "Standard sweep along the vein"],
@@ -35,7 +35,12 @@ export function recordingQualityReadout(q: RecordingQuality): HTMLElement {
 export function liveRecorder(patientId: string, onKept: (demo: Demonstration) => void): { card: HTMLElement; close: () => void } {
   const card = h("section", { class: "card", id: "live-recording" });
   let socket: WebSocket | null = null;
+  let onKey: ((event: KeyboardEvent) => void) | null = null;
   const close = () => {
+    if (onKey) {
+      document.removeEventListener("keydown", onKey);
+      onKey = null;
+    }
     if (socket) {
       socket.onclose = null;
       socket.close();
@@ -69,9 +74,11 @@ export function liveRecorder(patientId: string, onKept: (demo: Demonstration) =>
   };
 
   const live = (rec: Recording) => {
-    const stop = h("button", { class: "btn-stop", type: "button", id: "stop-recording" }, "STOP");
+    const stop = h("button", { class: "btn-stop", type: "button", id: "stop-recording", "aria-keyshortcuts": "Escape" }, "STOP");
     const state = h("div", { class: "robot-state state-running", role: "status", id: "recording-state" }, `Recording · ${rec.scenario}`);
     const image = h("img", { id: "ultrasound", alt: "Live ultrasound image", width: 320, height: 320 });
+    const stats = { images: 0, decoded: 0, states: 0 };
+    image.addEventListener("load", () => { stats.decoded += 1; });
     const plotBox = h("div", { class: "plot", id: "recording-plot" });
     const quality = h("ul", { class: "checks", id: "live-quality", "aria-live": "off" }, h("li", { class: "muted" }, "waiting for the probe…"));
     const elapsed = h("span", { id: "elapsed" }, "0.0 s");
@@ -79,15 +86,14 @@ export function liveRecorder(patientId: string, onKept: (demo: Demonstration) =>
     const liveSlot = h("div", { id: "live-slot" });
     replace(card,
       h("div", { class: "stopbar" }, state, h("div", { class: "grow strong" }, "Elapsed ", elapsed), stop),
+      h("p", { class: "muted small" }, "Press STOP (or Escape) to end the take."),
       status,
       h("div", { class: "live" },
         h("section", {}, h("h2", {}, "Ultrasound"), image),
         h("section", { class: "grow" }, h("h2", {}, "Contact force"), plotBox, h("h2", {}, "Quality now"), quality)),
       liveSlot);
-    liveSlot.append(h("button", { class: "btn", type: "button", id: "show-3d",
-      onclick: () => void liveViewPanel().then((panel) => liveSlot.replaceChildren(panel)) }, "Show the 3D live view"));
+    liveViewSlot(liveSlot, false);
     const plot = new LiveForcePlot(plotBox, 20, false);
-    const stats = { images: 0, states: 0 };
     (window as unknown as { sonoreproRecording: unknown }).sonoreproRecording = { stats, plot };
     let stopping = false;
     const finish = async () => {
@@ -104,6 +110,11 @@ export function liveRecorder(patientId: string, onKept: (demo: Demonstration) =>
       }
     };
     stop.addEventListener("click", () => void finish());
+    // Escape stops the take like STOP, wherever the focus is (the 3D view forwards its Escape to this page).
+    onKey = (event: KeyboardEvent) => {
+      if (event.key === "Escape") void finish();
+    };
+    document.addEventListener("keydown", onKey);
     // The take ended by itself (the simulated sonographer finished, or the hardware failed): read it, do not stop it.
     const ended = async () => {
       if (stopping) return;

@@ -7,7 +7,7 @@ import type { ForceModel, Page, Patient, Point3, RobotInfo, RobotPose, Scan, Sca
 import { FINAL_SCAN_STATUSES } from "../types";
 import { acceptsField, hasEndpoint, notYet } from "../capabilities";
 import { CLINICAL_CAP_N, describeOptions, optionsQuery, parseOptions, SCALE_MAX, SCALE_MIN } from "../options";
-import { liveViewPanel } from "./liveview";
+import { liveViewSlot } from "./liveview";
 import { reportSection } from "./report";
 
 const PRESETS = ["phantom-b", "phantom-c", "forearm"];
@@ -262,7 +262,7 @@ function liveScan(scan: Scan, main: HTMLElement, onFinal: () => void): () => voi
       h("section", { class: "card grow" }, h("h2", {}, "Contact force"), plotBox, readout)),
     liveSlot,
   );
-  void liveViewPanel().then((panel) => liveSlot.replaceChildren(panel));
+  liveViewSlot(liveSlot, true);
   const plot = new LiveForcePlot(plotBox);
   const stats = { images: 0, states: 0 };
   // Read by the browser tests and benchmarks/ui.py (frames shown, states received, plot redraws).

@@ -3,7 +3,6 @@ that a revoked credential stops at the very next request (nothing of it is cache
 
 from __future__ import annotations
 
-import io
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -16,11 +15,11 @@ from sqlalchemy import Engine, event
 from sonorepro.api.app import create_app
 from sonorepro.api.deps import PageDep, PageParams, Router
 from sonorepro.api.schemas.common import Message
-from sonorepro.services import auth, demonstrations, models, patients, users
+from sonorepro.services import auth, models, patients, users
 from sonorepro.services.context import ServerContext
 from sonorepro.store.models import TokenKind
 
-from ..conftest import PASSWORD, colect_csv
+from ..conftest import PASSWORD, approved_demonstrations
 
 
 @pytest.fixture
@@ -70,12 +69,7 @@ def test_lists_cost_the_same_statements_however_long(
     with context.sessions() as db:
         actor, _ = auth.resolve_token(db, context.signing_key, headers["Authorization"][7:], kind=TokenKind.API)
         patient = patients.create_patient(db, actor, "LIST-1")
-        for seed in range(3):
-            upload = demonstrations.Upload(f"t{seed}.csv", "text/csv", io.BytesIO(colect_csv(seed)))
-            demo = demonstrations.upload_demonstration(
-                db, context.blobs, actor, patient.id, upload, max_bytes=10**9, scratch_dir=context.settings.data_dir
-            )
-            demonstrations.approve(db, actor, demo.id, PASSWORD)
+        approved_demonstrations(db, context, actor, patient.id, 3)
         for _ in range(3):  # queued, not trained: no worker runs here
             models.request_training(db, context.queue, actor, patient.id)
     seen = {}

@@ -3,7 +3,6 @@ stays ``running`` forever."""
 
 from __future__ import annotations
 
-import io
 import os
 import signal
 import socket
@@ -16,10 +15,10 @@ from pathlib import Path
 
 import httpx
 
-from sonorepro.services import demonstrations, patients, users
+from sonorepro.services import patients, users
 from sonorepro.services.context import build_context
 
-from ..conftest import FAST_HASH, PASSWORD, colect_csv, make_settings
+from ..conftest import FAST_HASH, PASSWORD, approved_demonstrations, make_settings, poll
 
 STALE_AFTER_S = 1.5
 
@@ -84,13 +83,7 @@ def serve(data_dir: Path, database_url: str) -> Iterator[tuple[subprocess.Popen[
 
 
 def _poll(client: httpx.Client, url: str, done, timeout_s: float = 90.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        body = client.get(url).json()
-        if done(body):
-            return body
-        assert time.monotonic() < deadline, f"{url} stuck: {body}"
-        time.sleep(0.1)
+    return poll(lambda u: client.get(u).json(), url, done, timeout_s)
 
 
 def test_a_killed_server_loses_nothing(tmp_path: Path) -> None:
@@ -100,12 +93,7 @@ def test_a_killed_server_loses_nothing(tmp_path: Path) -> None:
     with context.sessions() as db:
         doctor = users.create_user(db, None, "doc", PASSWORD, "clinician")
         patient = patients.create_patient(db, doctor, "DUR-1")
-        for seed in range(3):
-            upload = demonstrations.Upload(f"take{seed}.csv", "text/csv", io.BytesIO(colect_csv(seed)))
-            demo = demonstrations.upload_demonstration(
-                db, context.blobs, doctor, patient.id, upload, max_bytes=10**8, scratch_dir=data_dir / "uploads"
-            )
-            demonstrations.approve(db, doctor, demo.id, PASSWORD)
+        approved_demonstrations(db, context, doctor, patient.id, 3)
         patient_id = patient.id
     context.stop()
 

@@ -4,6 +4,8 @@ kept as a demonstration exactly like an upload, or discarded; one per robot; eve
 from __future__ import annotations
 
 import hashlib
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from sonorepro.recording import read_recording
 
-from ..conftest import Server
+from ..conftest import Server, make_settings, start_server
 
 FINAL = {"stopped", "failed", "kept", "discarded"}
 
@@ -177,3 +179,22 @@ def test_bad_requests_and_strangers_are_refused(server: Server) -> None:
     )
     server.client.post(f"/api/v1/recordings/{started['id']}/stop", headers=server.auth("sonographer"))
     server.client.post(f"/api/v1/recordings/{started['id']}/discard", headers=server.auth("sonographer"))
+
+
+def test_a_take_on_a_wall_clock_server_is_paced_to_the_wall_clock(tmp_path: Path) -> None:
+    # The simulated hand works in simulated time; a server pacing its simulator to the wall clock holds the take
+    # back to it, so it is watched as a real take would be (before, the take failed at its first step).
+    for server in start_server(
+        make_settings(tmp_path / "data", f"sqlite:///{tmp_path / 'db.sqlite'}", sim_realtime=True)
+    ):
+        patient = server.new_patient("sonographer")
+        began = time.monotonic()
+        started = _start(server, patient, scenario="standard", seed=5)
+        _watch_until_in_contact(server, started["id"], seconds_in_contact=0.5)
+        stopped = server.client.post(f"/api/v1/recordings/{started['id']}/stop", headers=server.auth("sonographer"))
+        elapsed_s = time.monotonic() - began
+        body = stopped.json()
+        assert body["status"] == "stopped", body
+        # Never ahead of the wall clock (an unpaced take covers many seconds of its own clock in one wall second).
+        assert 0.5 < body["quality"]["duration_s"] <= elapsed_s
+        assert body["quality"]["frames"] > 0

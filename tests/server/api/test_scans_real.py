@@ -12,7 +12,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,16 +74,6 @@ class Site:
     devices: Path
 
 
-def _poll(server: Server, url: str, done, timeout_s: float = 180.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        body = server.client.get(url, headers=server.auth("clinician")).json()
-        if done(body):
-            return body
-        assert time.monotonic() < deadline, f"{url} stuck: {body}"
-        time.sleep(0.1)
-
-
 @pytest.fixture(scope="module", params=BACKENDS)
 def site(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
     """A server with hardware "real" and a device file naming a UR at a documentation address; a trained model."""
@@ -122,8 +111,8 @@ def site(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
                     f"/api/v1/patients/{patient}/models", json={}, headers=server.auth("clinician")
                 )
                 assert queued.status_code == 202, queued.text
-                job = _poll(
-                    server, f"/api/v1/jobs/{queued.json()['job_id']}", lambda j: j["status"] in ("succeeded", "failed")
+                job = server.poll(
+                    f"/api/v1/jobs/{queued.json()['job_id']}", lambda j: j["status"] in ("succeeded", "failed")
                 )
                 assert job["status"] == "succeeded", job
                 model = server.client.get(
@@ -260,7 +249,7 @@ def test_a_scan_on_the_ur5e_runs_the_driver_to_the_end(site: Site, tmp_path: Pat
     calls_before = len(controller.calls)
     started = _start(site, robot="ur5e", start_m=start, end_m=end, via_m=via)
     assert started.status_code == 202, started.text
-    scan = _poll(server, f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] in FINAL)
+    scan = server.poll(f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] in FINAL)
     assert scan["status"] == "completed", scan
     assert scan["robot"] == "ur5e"
     np.testing.assert_allclose(scan["options"]["start_m"], start)
@@ -301,7 +290,7 @@ def test_the_sim_robot_still_scans_on_a_real_hardware_server(site: Site) -> None
     started = _start(site, robot="sim", controller="constant:5")
     assert started.status_code == 202, started.text
     assert started.json()["options"]["start_m"] == list(PHANTOM.scan_start)  # the defaults, on record
-    scan = _poll(site.server, f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] in FINAL)
+    scan = site.server.poll(f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] in FINAL)
     assert scan["status"] == "completed", scan
 
 

@@ -4,7 +4,6 @@ the simulator -> metrics and DICOM; and an abort from the API while telemetry st
 from __future__ import annotations
 
 import io
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -21,16 +20,6 @@ class Trained:
     server: Server
     patient: str
     model: dict
-
-
-def _poll(server: Server, url: str, done, timeout_s: float = 120.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        body = server.client.get(url, headers=server.auth("clinician")).json()
-        if done(body):
-            return body
-        assert time.monotonic() < deadline, f"{url} stuck: {body}"
-        time.sleep(0.1)
 
 
 @pytest.fixture(scope="module", params=BACKENDS)
@@ -57,8 +46,8 @@ def trained(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
             assert queued.status_code == 202, queued.text
             assert queued.json()["status"] == "queued"
             assert len(queued.json()["demonstration_ids"]) == N_DEMOS
-            job = _poll(
-                server, f"/api/v1/jobs/{queued.json()['job_id']}", lambda j: j["status"] in ("succeeded", "failed")
+            job = server.poll(
+                f"/api/v1/jobs/{queued.json()['job_id']}", lambda j: j["status"] in ("succeeded", "failed")
             )
             assert job["status"] == "succeeded", job
             model = server.client.get(f"/api/v1/models/{queued.json()['id']}", headers=server.auth("clinician")).json()
@@ -91,7 +80,7 @@ def test_a_scan_runs_on_the_simulator_with_metrics_and_dicom(trained: Trained) -
     )
     assert busy.status_code == 409
     assert "busy" in busy.json()["detail"]
-    scan = _poll(server, f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] in FINAL)
+    scan = server.poll(f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] in FINAL)
     assert scan["status"] == "completed", scan
     assert scan["progress"] == 1.0
     assert scan["recording_sha256"]
@@ -141,7 +130,7 @@ def test_an_abort_from_the_api_stops_a_streaming_scan(trained: Trained) -> None:
     assert seen[-1]["status"] == "aborted"
     state = next(m for m in seen if m["type"] == "state")
     assert {"contact_force_n", "target_force_n", "progress", "position_m"} <= set(state)
-    scan = _poll(server, url, lambda s: s["status"] in FINAL)
+    scan = server.poll(url, lambda s: s["status"] in FINAL)
     assert scan["status"] == "aborted"
     assert scan["aborted_by_id"] == str(server.user_ids["sonographer"])
     assert scan["recording_sha256"]
@@ -265,7 +254,7 @@ def test_a_scan_with_a_20_n_cap_never_targets_above_it(trained: Trained, tmp_pat
         headers=server.auth("clinician"),
     )
     assert started.status_code == 202, started.text
-    scan = _poll(server, f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] in FINAL)
+    scan = server.poll(f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] in FINAL)
     assert scan["status"] == "completed", scan
     assert {k: scan["options"][k] for k in options} == options
     recording = read_recording(server.context.blobs.copy_to(scan["recording_sha256"], tmp_path / "scan.mcap"))
@@ -322,4 +311,4 @@ def test_a_robot_runs_a_scan_or_a_live_recording_never_both(trained: Trained) ->
     assert busy.status_code == 409
     assert f"busy with scan {scan['id']}" in busy.json()["detail"]
     server.client.post(f"/api/v1/scans/{scan['id']}/abort", headers=server.auth("clinician"))
-    assert _poll(server, f"/api/v1/scans/{scan['id']}", lambda s: s["status"] in FINAL)["status"] == "aborted"
+    assert server.poll(f"/api/v1/scans/{scan['id']}", lambda s: s["status"] in FINAL)["status"] == "aborted"

@@ -3,30 +3,22 @@ retry trains it to ``ready``."""
 
 from __future__ import annotations
 
-import io
 from datetime import timedelta
 
 from sonorepro.jobs.core import claim, reap_stale, run_claimed
-from sonorepro.services import demonstrations, models, patients, users
+from sonorepro.services import models, patients, users
 from sonorepro.services.context import ServerContext
 from sonorepro.store.models import JobStatus, ModelStatus, TrainedModel
 from sonorepro.store.types import utcnow
 
-from ..conftest import colect_csv
-
-PASSWORD = "correct horse battery staple"
+from ..conftest import PASSWORD, approved_demonstrations
 
 
 def test_a_dead_workers_model_waits_as_queued_then_trains(context: ServerContext) -> None:
     with context.sessions() as db:
         doctor = users.create_user(db, None, "doc", PASSWORD, "clinician")
         patient = patients.create_patient(db, doctor, "JOB-1")
-        for seed in range(3):
-            upload = demonstrations.Upload(f"take{seed}.csv", "text/csv", io.BytesIO(colect_csv(seed)))
-            demo = demonstrations.upload_demonstration(
-                db, context.blobs, doctor, patient.id, upload, max_bytes=10**8, scratch_dir=context.settings.data_dir
-            )
-            demonstrations.approve(db, doctor, demo.id, PASSWORD)
+        approved_demonstrations(db, context, doctor, patient.id, 3)
         model = models.request_training(db, context.queue, doctor, patient.id)
         model_id, job_id = model.id, model.job_id
     runtime = context.queue.runtime

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import uuid
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, SessionDep
 from sonorepro.api.schemas.demonstrations import DemonstrationPublic
@@ -17,10 +17,17 @@ router = APIRouter(tags=["recordings"])
 
 @router.post("/patients/{patient_id}/recordings", response_model=RecordingPublic, status_code=201)
 def start_recording(
-    patient_id: uuid.UUID, body: RecordingCreate, user: ClinicalUser, db: SessionDep, context: ContextDep
+    patient_id: uuid.UUID,
+    body: RecordingCreate,
+    user: ClinicalUser,
+    db: SessionDep,
+    context: ContextDep,
+    request: Request,
 ) -> RecordingPublic:
-    """Start a live take on a robot's probe (the simulated sonographer on ``sim``); 409 while the robot is busy."""
-    row = context.recordings.start(db, user, patient_id, body.robot, body.scenario, seed=body.seed)
+    """Start a live take on a robot's probe (the simulated sonographer on ``sim``); 409 while the robot is busy.
+    The take is also shown in the live 3D view when the server runs one."""
+    live_view = getattr(request.app.state, "live_view", None)  # set in the server's lifespan (None: not running)
+    row = context.recordings.start(db, user, patient_id, body.robot, body.scenario, seed=body.seed, live_view=live_view)
     return RecordingPublic.model_validate(row)
 
 

@@ -58,8 +58,8 @@ async def _stream(websocket: WebSocket, status_of: StatusOf, hub_of: Callable[[]
     try:
         while True:
             message = await subscriber.next()
-            await websocket.send_json(message)
-            if message["type"] == "status" and message["status"] in FINAL:
+            await websocket.send_text(message.text)  # encoded once by the hub for every client
+            if message.type == "status" and message.status in FINAL:
                 break
         await websocket.close()
     except WebSocketDisconnect:
