@@ -113,6 +113,31 @@ class Server:
         """GET ``url`` as the clinician until ``done`` (see ``poll``)."""
         return poll(lambda u: self.client.get(u, headers=self.auth("clinician")).json(), url, done, timeout_s)
 
+    def upload_approved(self, patient: str, count: int) -> None:
+        """``count`` CoLeCT takes uploaded and approved through the API by the sonographer."""
+        for seed in range(count):
+            upload = self.client.post(
+                f"/api/v1/patients/{patient}/demonstrations",
+                headers=self.auth("sonographer"),
+                files={"file": (f"take{seed}.csv", colect_csv(seed), "text/csv")},
+            )
+            assert upload.status_code == 201, upload.text
+            approved = self.client.post(
+                f"/api/v1/demonstrations/{upload.json()['id']}/approve",
+                json={"password": PASSWORD},
+                headers=self.auth("sonographer"),
+            )
+            assert approved.status_code == 200, approved.text
+
+    def train(self, patient: str) -> tuple[dict, dict]:
+        """Queue a model of the patient's approved takes and wait for it: (the queued answer, the trained model)."""
+        queued = self.client.post(f"/api/v1/patients/{patient}/models", json={}, headers=self.auth("clinician"))
+        assert queued.status_code == 202, queued.text
+        job = self.poll(f"/api/v1/jobs/{queued.json()['job_id']}", lambda j: j["status"] in ("succeeded", "failed"))
+        assert job["status"] == "succeeded", job
+        model = self.client.get(f"/api/v1/models/{queued.json()['id']}", headers=self.auth("clinician")).json()
+        return dict(queued.json()), dict(model)
+
     def new_patient(self, role: str = "clinician") -> str:
         code = f"P-{uuid.uuid4().hex[:10]}"
         response = self.client.post("/api/v1/patients", json={"code": code}, headers=self.auth(role))

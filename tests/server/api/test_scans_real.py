@@ -31,7 +31,7 @@ from sonorepro.services.errors import UnavailableError
 from sonorepro.services.robots import site_devices
 from sonorepro.settings import Settings
 
-from ..conftest import BACKENDS, PASSWORD, Server, colect_csv, database, make_settings, start_server
+from ..conftest import BACKENDS, Server, database, make_settings, start_server
 
 FINAL = ("completed", "aborted", "failed")
 PHANTOM = patient_preset("phantom-b")
@@ -94,30 +94,8 @@ def site(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
             settings = make_settings(folder / "data", url, hardware="real", devices_config=devices)
             for server in start_server(settings):
                 patient = server.new_patient("sonographer")
-                for seed in range(3):
-                    upload = server.client.post(
-                        f"/api/v1/patients/{patient}/demonstrations",
-                        headers=server.auth("sonographer"),
-                        files={"file": (f"take{seed}.csv", colect_csv(seed), "text/csv")},
-                    )
-                    assert upload.status_code == 201, upload.text
-                    approved = server.client.post(
-                        f"/api/v1/demonstrations/{upload.json()['id']}/approve",
-                        json={"password": PASSWORD},
-                        headers=server.auth("sonographer"),
-                    )
-                    assert approved.status_code == 200, approved.text
-                queued = server.client.post(
-                    f"/api/v1/patients/{patient}/models", json={}, headers=server.auth("clinician")
-                )
-                assert queued.status_code == 202, queued.text
-                job = server.poll(
-                    f"/api/v1/jobs/{queued.json()['job_id']}", lambda j: j["status"] in ("succeeded", "failed")
-                )
-                assert job["status"] == "succeeded", job
-                model = server.client.get(
-                    f"/api/v1/models/{queued.json()['id']}", headers=server.auth("clinician")
-                ).json()
+                server.upload_approved(patient, 3)
+                _, model = server.train(patient)
                 yield Site(server, patient, model, controller, wrench, devices)
 
 

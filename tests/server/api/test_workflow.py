@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from ..conftest import BACKENDS, PASSWORD, Server, colect_csv, database, make_settings, start_server
+from ..conftest import BACKENDS, Server, colect_csv, database, make_settings, start_server
 
 N_DEMOS = 6  # issue 5: "upload six demonstrations, approve, train, scan"
 FINAL = ("completed", "aborted", "failed")
@@ -29,28 +29,10 @@ def trained(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
         # With the live view: every scan here also runs through the executor create_app wraps for it.
         for server in start_server(make_settings(folder / "data", url, live_view=True)):
             patient = server.new_patient("sonographer")
-            for seed in range(N_DEMOS):
-                upload = server.client.post(
-                    f"/api/v1/patients/{patient}/demonstrations",
-                    headers=server.auth("sonographer"),
-                    files={"file": (f"take{seed}.csv", colect_csv(seed), "text/csv")},
-                )
-                assert upload.status_code == 201, upload.text
-                approve = server.client.post(
-                    f"/api/v1/demonstrations/{upload.json()['id']}/approve",
-                    json={"password": PASSWORD},
-                    headers=server.auth("sonographer"),
-                )
-                assert approve.status_code == 200
-            queued = server.client.post(f"/api/v1/patients/{patient}/models", json={}, headers=server.auth("clinician"))
-            assert queued.status_code == 202, queued.text
-            assert queued.json()["status"] == "queued"
-            assert len(queued.json()["demonstration_ids"]) == N_DEMOS
-            job = server.poll(
-                f"/api/v1/jobs/{queued.json()['job_id']}", lambda j: j["status"] in ("succeeded", "failed")
-            )
-            assert job["status"] == "succeeded", job
-            model = server.client.get(f"/api/v1/models/{queued.json()['id']}", headers=server.auth("clinician")).json()
+            server.upload_approved(patient, N_DEMOS)
+            queued, model = server.train(patient)
+            assert queued["status"] == "queued"
+            assert len(queued["demonstration_ids"]) == N_DEMOS
             yield Trained(server=server, patient=patient, model=model)
 
 
