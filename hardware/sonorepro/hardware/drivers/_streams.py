@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable
 from typing import Generic, Self, TypeVar
@@ -149,7 +150,7 @@ class DeviceClockMapper:
         return self._stamps.stamp(device_time_ns + self._offset_ns)
 
 
-class StreamingDevice(Generic[SampleT]):
+class StreamingDevice(ABC, Generic[SampleT]):
     """Lifecycle, hand-over and failure reporting shared by drivers whose samples arrive on another thread.
 
     Subclasses implement ``_open()`` (start the stream; raise ``DeviceError`` saying what to check) and
@@ -249,11 +250,13 @@ class StreamingDevice(Generic[SampleT]):
                 self._failure = error
 
     # Hooks ------------------------------------------------------------------------------------------------------
+    @abstractmethod
     def _open(self) -> None:
-        raise NotImplementedError
+        """Open the vendor connection and start producing samples (``connect`` calls it once)."""
 
+    @abstractmethod
     def _close(self) -> None:
-        raise NotImplementedError
+        """Stop producing and release the vendor connection (``disconnect`` calls it once)."""
 
     def _current_failure(self) -> DeviceError | None:
         with self._failure_lock:
