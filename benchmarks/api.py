@@ -46,9 +46,10 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from sonorepro.testing import FAST_HASH
+
 PASSWORD = "correct horse battery staple"
 # argon2id at low cost: logins are not what is measured here.
-FAST_HASH = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
 GOAL_P95_S = 0.025
 
 

@@ -38,17 +38,9 @@ from typing import Any
 
 import httpx
 
+from sonorepro.testing import FAST_HASH, launch_chromium
+
 PASSWORD = "correct horse battery staple"
-FAST_HASH = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 @dataclass(frozen=True)
@@ -500,7 +492,7 @@ def main() -> int:
         try:
             patient_id, model_id = prepare_model(run.base, demos)
             with sync_playwright() as playwright:
-                browser = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+                browser = launch_chromium(playwright)
 
                 def open_page(framed_3d: bool) -> Any:
                     context = browser.new_context(viewport={"width": 1280, "height": 800}, base_url=run.base)

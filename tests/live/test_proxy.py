@@ -16,9 +16,9 @@ from sonorepro.api.routers import live as live_router
 from sonorepro.live import LiveView
 from sonorepro.services import users
 from sonorepro.settings import Settings
+from sonorepro.testing import FAST_HASH
 
 PASSWORD = "correct horse battery staple"
-FAST_HASH = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
 ROLES = ("sonographer", "clinician", "admin")
 SUBPROTOCOL = f"viser-v{viser.__version__}"
 

@@ -26,12 +26,12 @@ from sonorepro.services import users
 from sonorepro.services.context import ServerContext, build_context
 from sonorepro.settings import Settings
 from sonorepro.store.models import User
+from sonorepro.testing import FAST_HASH
 
 PG_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 REDIS_URL = "redis://127.0.0.1:6379/0"
 PASSWORD = "correct horse battery staple"
 # argon2id at its lowest cost: the tests exercise the same code, hashing fast on a shared 2-core machine.
-FAST_HASH = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
 BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
 
 

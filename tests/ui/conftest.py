@@ -21,21 +21,12 @@ from sonorepro.live import LiveView
 from sonorepro.live.server import create_app_with_live_view
 from sonorepro.services import users
 from sonorepro.settings import Settings
+from sonorepro.testing import FAST_HASH, launch_chromium
 
 REPO = Path(__file__).resolve().parents[2]
 DIST = REPO / "frontend" / "dist"
 ARTIFACTS = REPO / "tests" / "artifacts" / "ui"
 PASSWORD = "correct horse battery staple"
-FAST_HASH = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 VIEWPORTS = {"desktop": {"width": 1280, "height": 800}, "tablet": {"width": 820, "height": 1180}}
 
 
@@ -97,7 +88,7 @@ def server(tmp_path_factory: pytest.TempPathFactory, demos: list[Path]) -> Itera
 @pytest.fixture(scope="session")
 def browser() -> Iterator[Browser]:
     with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        chromium = launch_chromium(playwright)
         try:
             yield chromium
         finally:
