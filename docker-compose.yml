@@ -52,6 +52,12 @@ services:
     restart: unless-stopped
     command: ["sonorepro", "serve", "--host", "0.0.0.0", "--port", "8000"]
     environment: *sonorepro-env
+    # Scans run their 500 Hz control loop in a process of their own under real-time scheduling (docs/SERVER.md,
+    # "Scans run in their own process"): these limits let the server's unprivileged user ask for SCHED_FIFO up
+    # to priority 99 and niceness down to -10 (20 - 30). Without them scans run at normal priority, with a warning.
+    ulimits:
+      rtprio: 99
+      nice: 30
     volumes:
       - sonorepro-data:/data
     ports:

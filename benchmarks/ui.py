@@ -124,7 +124,7 @@ def start_server(folder: Path, *, realtime: bool = True) -> Running:
     from sonorepro.live import LiveView
     from sonorepro.live.server import create_app_with_live_view
     from sonorepro.services import users
-    from sonorepro.services.scan_runtime import execute_scan
+    from sonorepro.services.scans import default_executor
     from sonorepro.settings import Settings
 
     settings = Settings(
@@ -136,7 +136,7 @@ def start_server(folder: Path, *, realtime: bool = True) -> Running:
     )
     live = LiveView(port=0)
     live.start()
-    clock = AbortClock(execute_scan)
+    clock = AbortClock(default_executor(settings))  # the control loop in its scan process, as the server runs it
     app = create_app_with_live_view(settings, live, executor=clock)
     port = _free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))

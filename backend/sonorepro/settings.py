@@ -78,6 +78,17 @@ class Settings(BaseSettings):
     # machine); paced to the wall clock it needs a core free enough to hold the 2 ms control period, else the
     # watchdog stops it for missed deadlines, exactly as it would stop a real robot.
     sim_realtime: bool = Field(default=False, description="Pace simulated scans to the wall clock.")
+    # Off only for tests that replace a device driver inside the server's own process.
+    scan_process: bool = Field(
+        default=True, description="Run each scan's control loop in a process of its own (off: a server thread)."
+    )
+    # A 2 ms tick must not wait behind the web server or a browser on the same machine: the scan process runs
+    # ahead of them (niceness), its control loop's thread under real-time scheduling. Both need CAP_SYS_NICE;
+    # without it scans run at normal priority and the log says so.
+    scan_niceness: int = Field(default=-10, ge=-20, le=19, description="Scheduling niceness of scan processes.")
+    scan_realtime_priority: int = Field(
+        default=80, ge=0, le=99, description="SCHED_FIFO priority of the control loop's thread (0: normal)."
+    )
     # A take ends when the operator presses stop; a forgotten one must not record forever.
     recording_idle_limit_s: float = Field(
         default=120.0, gt=0, description="How long a simulated live take keeps recording after the sweep is done."

@@ -2,12 +2,18 @@
 
 ``FAST_HASH`` lowers argon2id to its cheapest cost so tests and benchmarks hash quickly on a shared machine (they
 measure the same code, not the hashing). ``launch_chromium`` starts Debian's chromium headless with the flags this
-workplace requires; no browser is ever downloaded.
+workplace requires; no browser is ever downloaded. ``scan_until_aborted`` and ``scan_that_dies`` stand in for the
+control loop in a scan process (``sonorepro.services.scan_process``): a scan process imports its target by name,
+so it must live in an installed module, not in a test file.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import os
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sonorepro.services.scans import ScanOutcome, ScanRequest
 
 #: argon2id at its lowest cost, as keyword arguments of ``sonorepro.settings.Settings``.
 FAST_HASH: dict[str, int] = {"password_time_cost": 1, "password_memory_kib": 1024, "password_parallelism": 1}
@@ -27,3 +33,21 @@ CHROMIUM_ARGS: tuple[str, ...] = (
 def launch_chromium(playwright: Any) -> Any:
     """A headless chromium ``Browser`` from a started sync ``playwright`` (``sync_playwright().start()``)."""
     return playwright.chromium.launch(executable_path=CHROMIUM_EXECUTABLE, args=list(CHROMIUM_ARGS))
+
+
+def scan_until_aborted(request: ScanRequest) -> ScanOutcome:
+    """Publishes a state every 10 ms until aborted; reports its process id and whether it held the scan lock."""
+    import time
+
+    from sonorepro.services.scan_process import wait_until_released
+    from sonorepro.services.scans import ScanOutcome
+
+    lock_held = not wait_until_released(request.recording_path.parent, timeout_s=0.0)
+    while not request.abort.wait(0.01):
+        request.hub.publish_state({"t_s": time.monotonic(), "progress": 0.5})
+    return ScanOutcome(status="aborted", safety_events=[{"pid": os.getpid(), "lock_held": lock_held}])
+
+
+def scan_that_dies(request: ScanRequest) -> ScanOutcome:
+    """Ends its process at once with exit code 3, as a crash would."""
+    os._exit(3)

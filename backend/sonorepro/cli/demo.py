@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import secrets
 
 DEMO_ROLES = ("sonographer", "clinician", "admin")
@@ -64,8 +65,15 @@ def run(args: argparse.Namespace) -> int:
     from sonorepro.api.app import create_app
     from sonorepro.settings import load_settings
 
+    # The demo's robot moves in real time, as the real one does (SONOREPRO_SIM_REALTIME=false: as fast as it can).
+    realtime = None if "SONOREPRO_SIM_REALTIME" in os.environ else True
     settings = load_settings(
-        data_dir=args.data_dir, database_url="", hardware="sim", queue="embedded", environment="development"
+        data_dir=args.data_dir,
+        database_url="",
+        hardware="sim",
+        queue="embedded",
+        environment="development",
+        sim_realtime=realtime,
     )
     settings.ensure_data_dir()
     credentials = seed(settings)

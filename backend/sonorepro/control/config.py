@@ -116,6 +116,12 @@ class ControlConfig(BaseModel):
     telemetry_rate_hz: float = Field(50.0, gt=0.0, description="rate of samples handed to the telemetry callback")
     telemetry_queue: int = Field(64, ge=1, description="bounded telemetry queue length (oldest dropped when full)")
     image_queue: int = Field(64, ge=1, description="bounded queue of frames awaiting encoding into the recording")
+    realtime_priority: int = Field(
+        0,
+        ge=0,
+        le=99,
+        description="SCHED_FIFO priority of the loop's thread while it runs (0: normal scheduling; needs CAP_SYS_NICE)",
+    )
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
 
     @model_validator(mode="after")

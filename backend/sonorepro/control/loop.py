@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import queue
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Generic, Literal, Protocol, TypeVar
@@ -228,6 +229,11 @@ class _Scan:
         self.last_event_ns: int | None = None
         self.abort_recorded = False  # the abort flag stays set: record it once
         self.force_zeroed = False  # the contact force means something only once the sensor is zeroed in free air
+        # The first call of a compiled model kernel loads it from numba's cache (~15 ms): pay that here, before the
+        # first tick, not inside one.
+        profile.predict_mean_one(0.0, 0.0, 0.0)
+        if config.variance_softening > 0.0:
+            profile.predict([0.0], [0.0], [0.0])
 
     # -- recording --------------------------------------------------------------------------------------------
     def mark(self, t_ns: int, phase: Phase, **data: Any) -> None:
@@ -650,6 +656,30 @@ def _robot_stop_event(t_ns: int, state: RobotState) -> SafetyEvent | None:
     return None
 
 
+@contextlib.contextmanager
+def realtime_scheduling(priority: int) -> Iterator[None]:
+    """Run the calling thread under ``SCHED_FIFO`` at ``priority`` (1-99) inside the block; 0 changes nothing.
+
+    On a shared machine a sleeping 2 ms loop otherwise wakes behind whatever else is runnable (a browser's
+    software WebGL, the web server) and misses its deadlines. Raising the priority needs ``CAP_SYS_NICE``;
+    without it the loop runs at normal priority and the log says so. Threads started inside inherit it.
+    """
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        yield
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as error:
+        _log.warning("control loop at normal priority: real-time priority %d refused (%s)", priority, error)
+        yield
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy, param)
+
+
 def run_scan(
     robot: Robot,
     profile: ForceProfile,
@@ -701,46 +731,48 @@ def run_scan(
         images = _Offloader(write_frame, config.image_queue, "scan-images")
     scan = _Scan(robot, profile, plan, config, writer, scan_abort, pump, images, ultrasound)
     status: Status = "failed"
-    try:
+    # The ticks and the retract run under real-time scheduling; the helpers started above keep the caller's.
+    with realtime_scheduling(config.realtime_priority):
         try:
-            event = scan.move_to_hover()
-            if event is None:
-                status, event = scan.servo()
-            elif event.kind is SafetyKind.OPERATOR_ABORT:
-                status = "aborted"
-        except Exception as error:
-            # Whatever broke, the probe is on a person: stop, record it, retract; the error is logged in full.
-            _log.exception("control loop failed")
-            status = "failed"
-            kind = SafetyKind.DEVICE_FAULT if isinstance(error, DeviceError) else SafetyKind.INTERNAL_FAULT
-            event = SafetyEvent(scan.clock.now_ns(), kind, f"control loop failed: {error!r}")
-        if event is not None:
-            scan.record_event(event)
-            event = scan.events[-1]  # as recorded (its time stamp made strictly increasing)
-            if pump is not None:
-                last = scan.last_state
-                if last is not None:
-                    pump.offer(
-                        Telemetry(
-                            event.t_ns,
-                            "retract",
-                            contact_force(last),
-                            0.0,
-                            0.0,
-                            0.0,
-                            last.tcp_pose.position,
-                            last.tcp_pose.orientation,
-                            last.joint_positions,
-                            last.tcp_pose.position,
-                            event,
+            try:
+                event = scan.move_to_hover()
+                if event is None:
+                    status, event = scan.servo()
+                elif event.kind is SafetyKind.OPERATOR_ABORT:
+                    status = "aborted"
+            except Exception as error:
+                # Whatever broke, the probe is on a person: stop, record it, retract; the error is logged in full.
+                _log.exception("control loop failed")
+                status = "failed"
+                kind = SafetyKind.DEVICE_FAULT if isinstance(error, DeviceError) else SafetyKind.INTERNAL_FAULT
+                event = SafetyEvent(scan.clock.now_ns(), kind, f"control loop failed: {error!r}")
+            if event is not None:
+                scan.record_event(event)
+                event = scan.events[-1]  # as recorded (its time stamp made strictly increasing)
+                if pump is not None:
+                    last = scan.last_state
+                    if last is not None:
+                        pump.offer(
+                            Telemetry(
+                                event.t_ns,
+                                "retract",
+                                contact_force(last),
+                                0.0,
+                                0.0,
+                                0.0,
+                                last.tcp_pose.position,
+                                last.tcp_pose.orientation,
+                                last.joint_positions,
+                                last.tcp_pose.position,
+                                event,
+                            )
                         )
-                    )
-        final_state, final_pose = scan.retract()
-    finally:
-        if pump is not None:
-            pump.close(finish=False, timeout_s=1.0)  # live telemetry is worthless once the scan is over
-        if images is not None:
-            images.close(finish=True, timeout_s=30.0)  # every frame belongs in the recording
+            final_state, final_pose = scan.retract()
+        finally:
+            if pump is not None:
+                pump.close(finish=False, timeout_s=1.0)  # live telemetry is worthless once the scan is over
+            if images is not None:
+                images.close(finish=True, timeout_s=30.0)  # every frame belongs in the recording
     start, end = scan.scan_start_ns, scan.scan_end_ns
     if start is not None and end is None and scan.last_state is not None:
         end = scan.last_state.t_ns

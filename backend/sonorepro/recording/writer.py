@@ -292,17 +292,20 @@ class RecordingWriter:
         with self._lock:
             self._submit(msg.CONTROL_SPEC, t, payload)
 
-    def write_event(self, t_ns: int, kind: str, data: Mapping[str, Any]) -> None:
+    def write_event(self, t_ns: int, kind: str, data: Mapping[str, Any], *, durable: bool = True) -> None:
         """A discrete event (safety event, phase mark, operator action), flushed and fsynced before returning.
 
-        ``data`` must be JSON-serialisable (numpy values are converted); events may share a time stamp.
+        ``data`` must be JSON-serialisable (numpy values are converted); events may share a time stamp. With
+        ``durable=False`` it returns without waiting for the disk (a control tick must not wait for an fsync);
+        the event is then on disk within the writer's sync interval, like every sample.
         """
         t = check.time_ns(t_ns, "events")
         kind = check.label(kind, "kind")
         safe_data, _ = check.event_data(data)
         with self._lock:
             self._submit(msg.EVENT_SPEC, t, msg.encode_event(t, kind, safe_data), strictly_increasing=False)
-        self._wait_durable()
+        if durable:
+            self._wait_durable()
 
     def flush(self) -> None:
         """Wait until everything written so far is fsynced (the writer does this on its own within the interval)."""

@@ -59,6 +59,10 @@ class ServerContext:
         """Recover what a previous run left, then start the workers."""
         self.blobs.clear_temporary()
         self.scans.recover_interrupted()
+        if self.settings.scan_process:
+            from sonorepro.services.scan_process import warm_up
+
+            warm_up()
         self.recordings.recover_interrupted()
         self.queue.start()
 

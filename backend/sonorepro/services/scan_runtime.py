@@ -53,7 +53,9 @@ class _TeeRecorder:
         self._writer.write_control(t_ns, **values)
 
     def write_event(self, t_ns: int, kind: str, data: Mapping[str, Any]) -> None:
-        self._writer.write_event(t_ns, kind, data)
+        # Called from the control tick (phase marks, safety events): waiting for an fsync there held ticks for
+        # 5-15 ms. The event is on disk within the writer's sync interval, and also in the scan's result.
+        self._writer.write_event(t_ns, kind, data, durable=False)
 
 
 def execute_scan(request: ScanRequest) -> ScanOutcome:
@@ -67,7 +69,9 @@ def execute_scan(request: ScanRequest) -> ScanOutcome:
     # bounds every target the supervisor passes on, whichever controller runs.
     model = shape_model(ForceModel.load(request.model_path), request.options.shaping)
     profile = parse_controller(request.options.controller, model)
-    config = control_config(request.force_limit_n, request.options.cap_n)
+    config = control_config(request.force_limit_n, request.options.cap_n).model_copy(
+        update={"realtime_priority": request.realtime_priority}
+    )
     options = request.options
     # The manager resolved and checked the points when the scan was requested; a caller building its own request
     # gets the same defaults and checks here.

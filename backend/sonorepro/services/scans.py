@@ -1,9 +1,10 @@
-"""Follow-up scans: one scan per robot at a time, run in a thread of the server (which owns the robot), abortable
-at any moment, streaming telemetry, and recorded with its metrics when it ends.
+"""Follow-up scans: one scan per robot at a time, supervised from a thread of the server, abortable at any moment,
+streaming telemetry, and recorded with its metrics when it ends.
 
-Scans do not go through the job queue: the process that holds the robot connection must run the control loop,
-and an abort must reach that loop within one control tick. The abort is a ``threading.Event`` the loop checks
-every tick (2 ms at 500 Hz); :meth:`ScanManager.abort` sets it before touching the database.
+Scans do not go through the job queue: an abort must reach the control loop within one control tick. The loop
+runs in a process of its own started by this server (:mod:`sonorepro.services.scan_process`; in the scan's
+thread when ``Settings.scan_process`` is off). The abort is a ``threading.Event`` :meth:`ScanManager.abort` sets
+before touching the database; the loop sees it on its next tick (2 ms at 500 Hz).
 
 A scan left ``scheduled`` or ``running`` by a server that died is marked failed at the next start, with the
 recording it left recovered and attached (:meth:`ScanManager.recover_interrupted`).
@@ -88,6 +89,10 @@ class ScanRequest:
     abort: threading.Event
     hub: TelemetryHub
     devices_config: Path | None = None
+    #: Scheduling of a scan held to the wall clock: the scan process's niceness (``scan_process``), and the
+    #: SCHED_FIFO priority of the control loop's thread (0: normal scheduling).
+    niceness: int = 0
+    realtime_priority: int = 0
 
 
 @dataclass(frozen=True)
@@ -109,10 +114,20 @@ class _Running:
     hub: TelemetryHub
 
 
-def _default_executor(request: ScanRequest) -> ScanOutcome:
+def _in_thread(request: ScanRequest) -> ScanOutcome:
     from sonorepro.services.scan_runtime import execute_scan
 
     return execute_scan(request)
+
+
+def default_executor(settings: Settings) -> ScanExecutor:
+    """How this server runs scans: the control loop in a process of its own (``settings.scan_process``, see
+    :mod:`sonorepro.services.scan_process`) or in the scan's thread of the server."""
+    if not settings.scan_process:
+        return _in_thread
+    from sonorepro.services.scan_process import ProcessExecutor, execute_scan
+
+    return ProcessExecutor(execute_scan)
 
 
 class ScanManager:
@@ -130,7 +145,7 @@ class ScanManager:
         self.settings = settings
         self.sessions = sessions
         self.blobs = blobs
-        self.executor = executor or _default_executor
+        self.executor = executor or default_executor(settings)
         #: Shared with the live recordings: a robot runs one scan or one recording at a time.
         self.robots_held = robots_held or RobotReservations()
         self._running: dict[uuid.UUID, _Running] = {}
@@ -250,6 +265,7 @@ class ScanManager:
             abort=abort,
             hub=hub,
             devices_config=self.settings.devices_config,
+            **self._scheduling(robot),
         )
         validation = [d.blob_sha256 for d in model.demonstrations if d.status == DemonstrationStatus.APPROVED.value]
         formats = [d.file_format for d in model.demonstrations if d.status == DemonstrationStatus.APPROVED.value]
@@ -263,6 +279,13 @@ class ScanManager:
             self._running[scan.id] = _Running(thread=thread, abort=abort, hub=hub)
         thread.start()
         return scan
+
+    def _scheduling(self, robot: str) -> dict[str, int]:
+        """Priorities for a scan on ``robot``: raised only when its loop has wall-clock deadlines to keep (a real
+        robot, or the simulator paced to the wall clock); an unpaced simulation just runs as fast as it can."""
+        if robot == SIM and not self.settings.sim_realtime:
+            return {}
+        return {"niceness": self.settings.scan_niceness, "realtime_priority": self.settings.scan_realtime_priority}
 
     @staticmethod
     def _active_on(db: Session, robot: str) -> str | None:
@@ -395,11 +418,19 @@ class ScanManager:
         for item in running:
             item.thread.join(timeout_s)
 
-    def recover_interrupted(self) -> int:
-        """At start: scans a dead server left active become failed, with whatever recording they left."""
+    def recover_interrupted(self, orphan_timeout_s: float = 60.0) -> int:
+        """At start: scans a dead server left active become failed, with whatever recording they left.
+
+        A scan process the dead server left behind has seen its pipe close and is retracting; its recording is
+        recovered once it has let go of it (at most ``orphan_timeout_s``; after that it is stored as found).
+        """
+        from sonorepro.services.scan_process import wait_until_released
+
         with self.sessions() as db:
             stale = db.scalars(select(Scan).where(Scan.status.in_(ACTIVE))).all()
             for scan in stale:
+                if not wait_until_released(self.settings.recordings_dir / str(scan.id), orphan_timeout_s):
+                    log.error("scan %s: its scan process still runs after %.0f s", scan.id, orphan_timeout_s)
                 old = scan.status
                 scan.status = ScanStatus.FAILED.value
                 scan.error = "the server stopped during this scan; the robot was stopped by its own safety"

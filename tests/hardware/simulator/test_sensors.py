@@ -175,3 +175,37 @@ def test_in_real_time_sensors_catch_up_with_the_wall_clock_when_read(phantom_c):
     assert samples[-1].t_ns >= before
     assert samples[-1].t_ns <= time.monotonic_ns()
     np.testing.assert_array_equal(np.diff([s.t_ns for s in samples]), 1_000_000)
+
+
+def test_in_real_time_frames_render_on_the_scanners_thread_stamped_when_captured(phantom_c, pose_at):
+    import threading
+    import time
+
+    world = SimWorld(phantom_c, realtime=True)
+    us = world.ultrasound
+    start = np.asarray(phantom_c.scan_start)
+    world.hold_probe(pose_at([start[0], start[1], phantom_c.surface_z - 0.003]))  # pressing on the skin
+    us.connect()
+    rendered_on: list[str] = []
+    render = us.renderer.render
+
+    def spy(*args, **kwargs):
+        rendered_on.append(threading.current_thread().name)
+        return render(*args, **kwargs)
+
+    us.renderer.render = spy  # type: ignore[method-assign]
+    frames = []
+    deadline = time.monotonic() + 30.0
+    while len(frames) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+        world.sync()  # what the control loop's reads do: the physics captures frames, never renders them
+        frames += us.drain()
+    us.disconnect()
+    assert len(frames) >= 5
+    assert set(rendered_on) == {"sim-ultrasound"}
+    # Stamped at capture, on the 25 fps grid (a frame due while the previous one still renders is lost).
+    steps = np.diff([f.t_ns for f in frames])
+    assert np.all(steps > 0)
+    np.testing.assert_array_equal(steps % 40_000_000, 0)
+    assert frames[-1].image.mean() > 5  # in contact: tissue, not the noise of air
+    assert not any(t.name == "sim-ultrasound" for t in threading.enumerate())  # stopped on disconnect

@@ -1,5 +1,5 @@
 """Kill the real server process (SIGKILL) mid-training and mid-scan: after a restart nothing is lost and nothing
-stays ``running`` forever."""
+stays ``running`` forever; the scan's own process, left without its server, aborts and lifts the probe off."""
 
 from __future__ import annotations
 
@@ -15,8 +15,10 @@ from pathlib import Path
 
 import httpx
 
+from sonorepro.recording import read_recording
 from sonorepro.services import patients, users
 from sonorepro.services.context import build_context
+from sonorepro.services.scan_process import wait_until_released
 
 from ..conftest import FAST_HASH, PASSWORD, approved_demonstrations, make_settings, poll
 
@@ -110,6 +112,16 @@ def test_a_killed_server_loses_nothing(tmp_path: Path) -> None:
         _poll(client, f"/scans/{scan['id']}", lambda s: s["status"] == "running" and s["progress"] > 0)
         process.send_signal(signal.SIGKILL)  # mid-scan
         process.wait(10)
+    # The scan's own process saw the server's pipe close: it aborts, retracts and closes its recording.
+    work = data_dir / "recordings" / scan["id"]
+    assert wait_until_released(work, timeout_s=60)
+    orphaned = read_recording(work / "scan.mcap")  # finished by its writer: no recovery needed
+    stops = [e.data["kind"] for e in orphaned.events if e.kind == "safety" and e.data["stops"]]
+    done = [event.data for event in orphaned.events if event.kind == "phase" and event.data["phase"] == "done"]
+    assert stops == ["operator_abort"]
+    (finished,) = done
+    assert finished["retracted_mm"] > 20  # lifted off the patient
+    assert finished["contact_force_n"] < 1.0
     with serve(data_dir, database_url) as (_, client):
         after = client.get(f"/scans/{scan['id']}").json()
         assert after["status"] == "failed"

@@ -91,7 +91,8 @@ def site(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
         robot = functools.partial(ur_rtde.UR5eRobot, clock_ns=controller.monotonic_ns, sleep=lambda s: None)
         patch.setattr(ur_rtde, "UR5eRobot", robot)
         with database(str(request.param), folder) as url:
-            settings = make_settings(folder / "data", url, hardware="real", devices_config=devices)
+            # The vendor SDK is replaced in this process: the loop must run here, not in a scan process.
+            settings = make_settings(folder / "data", url, hardware="real", devices_config=devices, scan_process=False)
             for server in start_server(settings):
                 patient = server.new_patient("sonographer")
                 server.upload_approved(patient, 3)

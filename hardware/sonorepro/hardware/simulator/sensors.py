@@ -9,6 +9,8 @@ hooks from its physics step; nothing here advances time.
 from __future__ import annotations
 
 import math
+import queue
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +30,7 @@ from sonorepro.hardware.interfaces import (
 )
 
 if TYPE_CHECKING:
-    from sonorepro.hardware.simulator.tissue import Contact, TissueModel
+    from sonorepro.hardware.simulator.tissue import Contact, TissueModel, VesselSection
     from sonorepro.hardware.simulator.ultrasound_image import BModeRenderer
 
 FloatArray = NDArray[np.float64]
@@ -352,11 +354,28 @@ class UltrasoundConfig:
             raise ValueError(f"ultrasound rate_hz must be in [1, 100], got {self.rate_hz}")
 
 
+@dataclass(frozen=True)
+class _FrameToRender:
+    """What one frame shows, captured at its instant ``t_ns``."""
+
+    t_ns: int
+    tip: FloatArray
+    probe_axis: FloatArray
+    contact: Contact
+    sections: list[VesselSection]
+
+
 class SimulatedUltrasound(_BufferedDevice[UltrasoundFrame]):
     """A B-mode scanner (``UltrasoundSource``) whose frames come from SIM-TISSUE's ``BModeRenderer``.
 
     Frames are rendered only while connected (rendering is the expensive part of the simulator). The buffer is
     short: old frames are dropped, never queued without bound, as a live scanner does.
+
+    With ``render_in_background`` (a real-time world) the physics step only captures what the frame shows (the
+    probe pose, the contact and the vessel sections at that instant) and a thread of the scanner renders it, as a
+    real scanner's own processor does: rendering a frame in contact takes 5-20 ms, which inside the physics step
+    would hold the 2 ms control tick that drives it. A frame still rendering when the next is due makes that next
+    one lost (``dropped``), never a queue. In simulated time frames render in the step, so runs are repeatable.
     """
 
     def __init__(
@@ -368,8 +387,13 @@ class SimulatedUltrasound(_BufferedDevice[UltrasoundFrame]):
         renderer_factory: Callable[[], BModeRenderer],
         lost_by_plan: Callable[[int], bool],
         drop_probability: float,
+        *,
+        render_in_background: bool = False,
     ) -> None:
         super().__init__("ultrasound", config.capacity, sync)
+        self._background = render_in_background
+        self._pending: queue.Queue[_FrameToRender | None] = queue.Queue(maxsize=1)
+        self._render_thread: threading.Thread | None = None
         self._rng = rng
         self._tissue = tissue
         self._renderer_factory = renderer_factory
@@ -397,6 +421,23 @@ class SimulatedUltrasound(_BufferedDevice[UltrasoundFrame]):
         super().connect()
         self._next_ns = None
         _ = self.renderer
+        if self._background and self._render_thread is None:
+            self._render_thread = threading.Thread(target=self._render_queued, name="sim-ultrasound", daemon=True)
+            self._render_thread.start()
+
+    def disconnect(self) -> None:
+        """Close the connection and stop the render thread; safe to call twice."""
+        super().disconnect()
+        thread, self._render_thread = self._render_thread, None
+        if thread is not None:
+            self._pending.put(None)
+            thread.join()
+
+    def _render_queued(self) -> None:
+        while (frame := self._pending.get()) is not None:
+            image = self.renderer.render(frame.tip, frame.probe_axis, frame.contact, frame.sections)
+            self.frames_rendered += 1
+            self._push(UltrasoundFrame(frame.t_ns, image, self.renderer.mm_per_pixel))  # deque appends are atomic
 
     def _sample(self, t_ns: int, t_s: float, tip: FloatArray, probe_axis: FloatArray, contact: Contact) -> None:
         if not self._connected:
@@ -410,6 +451,12 @@ class SimulatedUltrasound(_BufferedDevice[UltrasoundFrame]):
             self._count_lost()
             return
         sections = self._tissue.cross_section(tip, probe_axis, contact.indentation_m, t_s)
+        if self._background:
+            try:
+                self._pending.put_nowait(_FrameToRender(t_ns, tip.copy(), probe_axis.copy(), contact, sections))
+            except queue.Full:  # the scanner is still busy with the previous frame
+                self._count_lost()
+            return
         renderer = self.renderer
         image = renderer.render(tip, probe_axis, contact, sections)
         self.frames_rendered += 1

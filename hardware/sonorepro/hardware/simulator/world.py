@@ -142,6 +142,7 @@ class SimWorld:
             self._make_renderer,
             self._planned(self.faults.image_window_dropped),
             self.faults.image_drop_probability,
+            render_in_background=self.realtime,
         )
         self._hand: Pose | None = None
         self._hand_velocity = np.zeros(3)

@@ -1,0 +1,285 @@
+"""Run each scan's control loop in a process of its own, beside the server.
+
+In the server's own process the 500 Hz loop shares one interpreter lock with the web API, the live view and the
+telemetry encoders: on a busy server a tick waits for them, and the watchdog rightly stops the scan for stale
+sensors. In its own process the loop (and the simulated robot and scanner, on ``sim``) only competes for a core.
+
+The server keeps what it owns: the scan's row, the telemetry hub the browsers read and the live view. Between the
+two processes run two one-way pipes:
+
+- *commands*, server -> scan: ``"abort"``. The server's end closing (the server died, even by SIGKILL) is read as
+  an abort too, so an orphaned scan retracts and stops instead of driving on;
+- *events*, scan -> server: telemetry samples and ultrasound frames as the loop published them, then the outcome.
+  The scan process never waits for the server: a full buffer drops telemetry, never a tick.
+
+Processes come from a fork server started once with the control, recording and simulator modules imported, so
+a scan starts in milliseconds and the server's threads are never forked. While it runs, the scan process holds an
+exclusive lock on ``scan.lock`` beside its recording; :func:`wait_until_released` lets a restarted server wait for
+an orphan to finish retracting before it recovers that recording.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fcntl
+import logging
+import multiprocessing
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any, cast
+
+from sonorepro.services.scans import ScanExecutor, ScanOutcome, ScanRequest
+from sonorepro.services.telemetry import TelemetryHub
+
+log = logging.getLogger(__name__)
+
+LOCK_NAME = "scan.lock"
+# What a scan process imports before it is forked: the fork server pays for them once, not each scan.
+PRELOAD = (
+    "sonorepro.services.scan_runtime",
+    "sonorepro.control",
+    "sonorepro.recording",
+    "sonorepro.learning.model",
+    "sonorepro.hardware.simulator.world",
+)
+_ABORT = "abort"
+_EVENTS_BUFFERED = 256  # ~5 s of telemetry at 50 Hz; beyond that the oldest is dropped, never a tick
+
+
+def execute_scan(request: ScanRequest) -> ScanOutcome:
+    """The control loop on the request's robot (:func:`sonorepro.services.scan_runtime.execute_scan`), imported
+    in the scan process only."""
+    from sonorepro.services.scan_runtime import execute_scan as run
+
+    return run(request)
+
+
+def _context() -> multiprocessing.context.ForkServerContext:
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(list(PRELOAD))
+    return context
+
+
+def warm_up() -> None:
+    """Start the fork server now (about a second of imports) rather than at the first scan."""
+    _context()
+    from multiprocessing import forkserver
+
+    forkserver.ensure_running()
+
+
+class ProcessExecutor:
+    """A :data:`~sonorepro.services.scans.ScanExecutor` that runs ``target`` in a process of its own.
+
+    The scan process runs at ``request.niceness`` (negative: ahead of the web server and the browsers on the same
+    machine; lowering it needs ``CAP_SYS_NICE``, without which the log says it was left as it is).
+
+    Parameters
+    ----------
+    target : ScanExecutor
+        What runs in the scan process; a module-level function (it is sent by reference).
+    """
+
+    def __init__(self, target: ScanExecutor) -> None:
+        self.target = target
+
+    def __call__(self, request: ScanRequest) -> ScanOutcome:
+        context = _context()
+        commands_in, commands_out = context.Pipe(duplex=False)
+        events_in, events_out = context.Pipe(duplex=False)
+        # The hub and the abort flag are the server's; the scan process gets pipes in their place.
+        sent = dataclasses.replace(request, hub=cast(TelemetryHub, None), abort=cast(threading.Event, None))
+        process = context.Process(
+            target=_scan_process_main,
+            args=(self.target, sent, commands_in, events_out),
+            name=f"sonorepro-scan-{request.scan_id}",
+            daemon=False,  # a scan is never killed mid-motion by the server's exit: it is aborted and retracts
+        )
+        process.start()
+        commands_in.close()
+        events_out.close()
+        finished = threading.Event()
+        relay = threading.Thread(
+            target=_relay_abort, args=(request.abort, finished, commands_out), name="scan-abort-relay", daemon=True
+        )
+        relay.start()
+        try:
+            outcome = _receive(events_in, request.hub)
+        finally:
+            finished.set()
+            relay.join(1.0)
+            commands_out.close()
+            events_in.close()
+            process.join()
+        if outcome is None:
+            outcome = ScanOutcome(
+                status="failed", error=f"the scan process ended without a result (exit code {process.exitcode})"
+            )
+            _recover_left_recording(request.recording_path)
+        return outcome
+
+
+def _relay_abort(abort: threading.Event, finished: threading.Event, commands: Connection) -> None:
+    while not finished.is_set():
+        if abort.wait(0.2):  # wakes at once when set
+            with contextlib.suppress(OSError):
+                commands.send(_ABORT)
+            return
+
+
+def _receive(events: Connection, hub: TelemetryHub) -> ScanOutcome | None:
+    """Hand the scan process's telemetry to ``hub`` until its outcome arrives (None: it died first)."""
+    while True:
+        try:
+            kind, *payload = events.recv()
+        except (EOFError, OSError):
+            return None
+        if kind == "state":
+            hub.publish_state(payload[0])
+        elif kind == "image":
+            hub.publish_image(payload[0], payload[1], payload[2])
+        elif kind == "outcome":
+            return cast(ScanOutcome, payload[0])
+
+
+def _recover_left_recording(path: Path) -> None:
+    if not path.is_file():
+        return
+    try:
+        from sonorepro.recording import recover_recording
+
+        recover_recording(path)
+    except Exception:  # the file is still stored as found, for investigation
+        log.exception("recording %s left by a dead scan process could not be recovered", path)
+
+
+class _PipeHub:
+    """The telemetry hub as the scan process sees it: ``publish_*`` never block; one thread sends to the server.
+
+    ``lost`` is called once when the server's end is gone (it died)."""
+
+    def __init__(self, events: Connection, lost: Callable[[], None]) -> None:
+        self._events = events
+        self._lost = lost
+        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=_EVENTS_BUFFERED)
+        self.dropped = 0
+        self._thread = threading.Thread(target=self._send, name="scan-events", daemon=True)
+        self._thread.start()
+
+    def publish_state(self, sample: Any) -> None:
+        self._offer(("state", sample))
+
+    def publish_image(self, t_s: float, image: Any, mm_per_pixel: tuple[float, float]) -> None:
+        self._offer(("image", t_s, image, mm_per_pixel))
+
+    def _offer(self, item: tuple[Any, ...]) -> None:
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def _send(self) -> None:
+        while (item := self._queue.get()) is not None:
+            try:
+                self._events.send(item)
+            except OSError:
+                self._lost()
+                return
+
+    def finish(self, outcome: ScanOutcome) -> None:
+        """Send what is queued, then ``outcome``."""
+        self._queue.put(None)
+        self._thread.join(5.0)
+        with contextlib.suppress(OSError):
+            self._events.send(("outcome", outcome))
+
+
+def _watch_commands(commands: Connection, abort: threading.Event) -> None:
+    while True:
+        try:
+            if commands.recv() == _ABORT:
+                abort.set()
+                return
+        except (EOFError, OSError):  # the server is gone: nobody can press stop any more
+            log.error("the server's end of the scan pipe closed; aborting the scan")
+            abort.set()
+            return
+
+
+@contextlib.contextmanager
+def _holding(lock_path: Path) -> Iterator[None]:
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    with lock_path.open("a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
+
+
+def _set_niceness(niceness: int) -> None:
+    if niceness == os.getpriority(os.PRIO_PROCESS, 0):
+        return
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, niceness)  # this thread, and every thread it starts after
+    except OSError as error:
+        log.warning(
+            "scan process left at niceness %d (asked for %d: %s)", os.getpriority(os.PRIO_PROCESS, 0), niceness, error
+        )
+
+
+def _scan_process_main(
+    target: ScanExecutor, request: ScanRequest, commands: Connection, events: Connection
+) -> None:  # pragma: no cover - runs in the scan process (its effects are what the tests check)
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s scan[{os.getpid()}] %(levelname)s %(message)s")
+    from sonorepro.control.loop import realtime_scheduling
+
+    # Before any thread starts, so that every thread of the process inherits it: the loop's helpers hold the
+    # interpreter lock in turn with it, and one of them preempted by a browser while holding it would stall the
+    # real-time loop as surely as a late wake-up (priority inversion through the lock).
+    _set_niceness(request.niceness)
+    with realtime_scheduling(request.realtime_priority):
+        # A thread waiting for the interpreter lock gets it after at most 1 ms instead of Python's 5 ms.
+        sys.setswitchinterval(0.001)
+        _run_in_this_process(target, request, commands, events)
+
+
+def _run_in_this_process(target: ScanExecutor, request: ScanRequest, commands: Connection, events: Connection) -> None:
+    abort = threading.Event()
+    # Ctrl-C in the server's terminal reaches this process too: the server aborts the scan itself, so the loop
+    # is not interrupted half-way; a SIGTERM asks for the same abort.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: abort.set())
+    threading.Thread(target=_watch_commands, args=(commands, abort), name="scan-commands", daemon=True).start()
+    hub = _PipeHub(events, lost=abort.set)
+    with _holding(request.recording_path.parent / LOCK_NAME):
+        try:
+            outcome = target(dataclasses.replace(request, abort=abort, hub=cast(TelemetryHub, hub)))
+        except Exception as error:  # reported as the scan's failure; the loop stopped the robot itself
+            log.exception("scan %s failed", request.scan_id)
+            outcome = ScanOutcome(status="failed", error=f"{type(error).__name__}: {error}")
+        hub.finish(outcome)
+
+
+def wait_until_released(work_dir: Path, timeout_s: float) -> bool:
+    """Wait until no scan process holds the lock in ``work_dir`` (an orphan still retracting); True when free."""
+    lock_path = work_dir / LOCK_NAME
+    if not lock_path.is_file():
+        return True
+    deadline = time.monotonic() + timeout_s
+    with lock_path.open("a") as handle:
+        while True:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    return False
+                time.sleep(0.1)
+                continue
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            return True

@@ -1,0 +1,97 @@
+"""Scans run their control loop in a process of their own: the abort and the telemetry cross the boundary, a scan
+process never waits for the server, and one that dies fails its scan with the reason. (A scan process whose
+server is killed aborts and retracts: ``tests/server/api/test_durability.py``.)"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import os
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from sonorepro.services.scan_process import LOCK_NAME, ProcessExecutor, _PipeHub, wait_until_released
+from sonorepro.services.scans import ScanManager, ScanOptions, ScanOutcome, ScanRequest
+from sonorepro.services.telemetry import TelemetryHub
+from sonorepro.settings import Settings
+from sonorepro.testing import scan_that_dies, scan_until_aborted
+
+
+def _request(folder: Path, hub: TelemetryHub, abort: threading.Event) -> ScanRequest:
+    return ScanRequest(
+        scan_id=uuid.uuid4(),
+        robot="sim",
+        patient_code="P-1",
+        model_path=folder / "model.npz",
+        recording_path=folder / "scan.mcap",
+        options=ScanOptions(),
+        force_limit_n=35.0,
+        sim_realtime=False,
+        abort=abort,
+        hub=hub,
+    )
+
+
+def test_abort_and_telemetry_cross_into_the_scan_process(tmp_path: Path) -> None:
+    hub, abort = TelemetryHub(), threading.Event()
+    outcomes: list[ScanOutcome] = []
+    executor = ProcessExecutor(scan_until_aborted)
+    runner = threading.Thread(target=lambda: outcomes.append(executor(_request(tmp_path, hub, abort))))
+    runner.start()
+    deadline = time.monotonic() + 30
+    while hub.stats.states_offered < 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert hub.stats.states_offered >= 3  # telemetry from the scan process reached the server's hub
+    assert any(p.name.startswith("sonorepro-scan-") for p in multiprocessing.active_children())
+    abort.set()
+    runner.join(30)
+    assert not runner.is_alive()
+    (outcome,) = outcomes
+    assert outcome.status == "aborted"
+    assert outcome.safety_events[0]["pid"] != os.getpid()
+    assert outcome.safety_events[0]["lock_held"]  # the recording's folder was locked while it ran ...
+    assert wait_until_released(tmp_path, timeout_s=0.0)  # ... and is free once it ended
+    assert (tmp_path / LOCK_NAME).is_file()
+    assert not any(p.name.startswith("sonorepro-scan-") for p in multiprocessing.active_children())
+
+
+def test_a_scan_process_that_dies_fails_its_scan_with_the_exit_code(tmp_path: Path) -> None:
+    outcome = ProcessExecutor(scan_that_dies)(_request(tmp_path, TelemetryHub(), threading.Event()))
+    assert outcome.status == "failed"
+    assert outcome.error == "the scan process ended without a result (exit code 3)"
+
+
+def test_the_scan_process_never_waits_for_a_server_that_does_not_read() -> None:
+    reader, writer = multiprocessing.Pipe(duplex=False)
+    lost = threading.Event()
+    hub = _PipeHub(writer, lost=lost.set)
+    frame = bytes(256 * 256)
+
+    def publish() -> None:
+        for _ in range(2000):  # ~130 MB offered; the pipe holds a few frames
+            hub.publish_image(0.0, frame, (0.1, 0.1))
+
+    producer = threading.Thread(target=publish, daemon=True)
+    producer.start()
+    producer.join(60)
+    assert not producer.is_alive()  # no call blocked on the full pipe
+    assert hub.dropped > 1000
+    reader.close()  # the server is gone: the sender notices on its next send
+    assert lost.wait(5.0)
+
+
+@pytest.mark.parametrize(
+    ("robot", "realtime", "expected"),
+    [("sim", False, (0, 0)), ("sim", True, (-10, 80)), ("ur5e", False, (-10, 80))],
+)
+def test_priorities_are_raised_only_for_scans_held_to_the_wall_clock(
+    tmp_path: Path, robot: str, realtime: bool, expected: tuple[int, int]
+) -> None:
+    manager = ScanManager(Settings(data_dir=tmp_path, sim_realtime=realtime), None, None)  # type: ignore[arg-type]
+    request = _request(tmp_path, TelemetryHub(), threading.Event())
+    scheduled = dataclasses.replace(request, **manager._scheduling(robot))
+    assert (scheduled.niceness, scheduled.realtime_priority) == expected
