@@ -37,7 +37,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Awaitable
 from dataclasses import dataclass
@@ -345,60 +344,16 @@ def upload_rate(client: httpx.Client, patient: str, count: int) -> list[str]:
 
 
 def abort_latency(folder: Path, trials: int) -> None:
-    """Time from ScanManager.abort (what the API calls) to the control loop seeing the abort, on the simulator."""
-    import dataclasses
-
+    """Time from ScanManager.abort (what the API calls) to the control loop acting on it, on the simulator paced to
+    the wall clock, through the server's own scan process: the loop stamps the tick that saw the abort on the
+    monotonic clock, which every process of the machine shares."""
     from sonorepro.services import demonstrations, models, patients, users
     from sonorepro.services.context import build_context
-    from sonorepro.services.scan_runtime import execute_scan
-    from sonorepro.services.scans import ScanOutcome, ScanRequest
     from sonorepro.settings import Settings
-    from sonorepro.store.models import ModelStatus, TrainedModel
+    from sonorepro.store.models import ModelStatus, Scan, TrainedModel
 
-    class TimedEvent(threading.Event):
-        seen_at: float | None = None
-
-        def is_set(self) -> bool:
-            value = super().is_set()
-            if value and self.seen_at is None:
-                self.seen_at = time.perf_counter()
-            return value
-
-    class PhaseHub:
-        """The scan's telemetry hub, noting the control loop's phase ("approach" covers the move to the start)."""
-
-        def __init__(self, hub: object) -> None:
-            self._hub = hub
-            self.phase: str | None = None
-
-        def publish_state(self, sample: object) -> None:
-            self.phase = str(getattr(sample, "phase", None))
-            self._hub.publish_state(sample)  # type: ignore[attr-defined]
-
-        def __getattr__(self, name: str) -> object:
-            return getattr(self._hub, name)
-
-    seen: list[TimedEvent] = []
-    hubs: list[PhaseHub] = []
-    running = threading.Event()
-
-    def executor(request: ScanRequest) -> ScanOutcome:
-        timed = TimedEvent()
-        seen.append(timed)
-        hubs.append(PhaseHub(request.hub))
-
-        def relay() -> None:  # the manager's event to the one the loop polls (one thread wake-up: an upper bound)
-            request.abort.wait()
-            timed.set()
-
-        threading.Thread(target=relay, daemon=True).start()
-        running.set()
-        return execute_scan(dataclasses.replace(request, abort=timed, hub=hubs[-1]))  # type: ignore[arg-type]
-
-    settings = Settings(
-        data_dir=folder / "abort", password_time_cost=1, password_memory_kib=1024, password_parallelism=1
-    )
-    context = build_context(settings, scan_executor=executor)
+    settings = Settings(data_dir=folder / "abort", sim_realtime=True, **FAST_HASH)  # type: ignore[arg-type]
+    context = build_context(settings)
     context.start()
     try:
         with context.sessions() as db:
@@ -421,26 +376,35 @@ def abort_latency(folder: Path, trials: int) -> None:
         if status != ModelStatus.READY.value:
             raise SystemExit(f"training for the abort benchmark ended {status}")
         # The loop streams every motion through its ticks (no blocking moveL): an abort is seen within a tick
-        # whether it comes during the approach (which includes the move to the start point) or while scanning.
-        for phase in ("approach", "scan"):
+        # whether it comes during the approach (the move to the start point) or while scanning.
+        for phase, ready in (("approach", lambda s: True), ("scan", lambda s: s.progress > 0.05)):
             latencies = []
             for _ in range(trials):
-                running.clear()
                 with context.sessions() as db:
                     scan = context.scans.start(db, user, patient.id, model.id, "sim")
-                running.wait(30)
+                time.sleep(0.5)  # the scan process has started and the arm is moving to the start
                 wait_until = time.monotonic() + 120
-                while hubs[-1].phase != phase and time.monotonic() < wait_until:
-                    time.sleep(0.002)
+                while time.monotonic() < wait_until:
+                    with context.sessions() as db:
+                        row = db.get(Scan, scan.id)
+                        if row is None or row.status != "running" or ready(row):
+                            break
+                    time.sleep(0.05)
                 with context.sessions() as db:
-                    start = time.perf_counter()
+                    pressed_ns = time.monotonic_ns()
                     context.scans.abort(db, user, scan.id)
                 context.scans.wait(scan.id, 60)
-                if seen[-1].seen_at is not None:
-                    latencies.append(seen[-1].seen_at - start)
+                with context.sessions() as db:
+                    ended = db.get(Scan, scan.id)
+                    events = [] if ended is None else list(ended.safety_events or [])
+                seen = [e["t_ns"] for e in events if e.get("kind") == "operator_abort"]
+                if seen:
+                    latencies.append((seen[0] - pressed_ns) / 1e6)
+            if not latencies:
+                raise SystemExit(f"no scan was aborted in the {phase} phase")
             print(
-                f"abort in the {phase} phase -> loop sees it (simulator, n={len(latencies)}): "
-                f"median {statistics.median(latencies) * 1e3:.2f} ms, max {max(latencies) * 1e3:.2f} ms "
+                f"abort in the {phase} phase -> the loop's tick acts on it (wall-clock simulator, scan process, "
+                f"n={len(latencies)}): median {statistics.median(latencies):.2f} ms, max {max(latencies):.2f} ms "
                 "(goal < 100 ms)"
             )
     finally:

@@ -79,7 +79,7 @@ export const adminView: View = async ({ main }) => {
       h("section", { class: "card" }, h("h2", {}, `Audit trail (latest ${audit.data.length} of ${audit.count})`),
         h("table", { class: "table small", id: "audit" },
           h("thead", {}, h("tr", {}, h("th", {}, "#"), h("th", {}, "When"), h("th", {}, "Who"), h("th", {}, "What"))),
-          h("tbody", {}, audit.data.map((e) => h("tr", {}, h("td", {}, String(e.seq)), h("td", { class: "nowrap" }, new Date(e.at).toLocaleString(undefined, { dateStyle: "short", timeStyle: "medium" })), h("td", {}, e.actor_name),
+          h("tbody", {}, audit.data.map((e) => h("tr", {}, h("td", { class: "nowrap" }, String(e.seq)), h("td", { class: "nowrap" }, new Date(e.at).toLocaleString(undefined, { dateStyle: "short", timeStyle: "medium" })), h("td", { class: "nowrap" }, e.actor_name),
             h("td", {}, `${e.action} ${e.object_type}${e.reason ? ` (${e.reason})` : ""}`)))))),
     ),
   );
