@@ -97,12 +97,14 @@ class AbortClock:
 
     def __init__(self, executor: Any) -> None:
         self.executor = executor
-        self.aborted_at: list[float] = []
+        self.aborted_at: list[float] = []  # wall clock (s), to compare with the browser's Date.now()
+        self.aborted_at_ns: list[int] = []  # monotonic (ns), the clock the wall-clock simulator stamps ticks on
 
     def __call__(self, request: Any) -> Any:
         def watch() -> None:
             if request.abort.wait(timeout=600):
                 self.aborted_at.append(time.time())
+                self.aborted_at_ns.append(time.monotonic_ns())
 
         threading.Thread(target=watch, daemon=True).start()
         return self.executor(request)
@@ -426,11 +428,12 @@ def measure_stops(run: Running, page: Any, patient_id: str, model_id: str, stops
     if stops == 0:
         return
     to_abort: list[float] = []
+    to_tick: list[float] = []
     to_screen: list[float] = []
     for _ in range(3 * stops):
         if len(to_abort) == stops:
             break
-        start_scan(run, page, patient_id, model_id)
+        scan_id = start_scan(run, page, patient_id, model_id)
         page.wait_for_timeout(1500)
         pressed_ms = page.evaluate(
             "() => { const b = document.querySelector('#stop'); if (!b || b.disabled) return null; "
@@ -443,6 +446,9 @@ def measure_stops(run: Running, page: Any, patient_id: str, model_id: str, stops
             if len(run.clock.aborted_at) > aborts:
                 to_abort.append(run.clock.aborted_at[-1] * 1000 - pressed_ms)
                 to_screen.append(shown_ms - pressed_ms)
+                tick_ns = _abort_tick_ns(run, scan_id)
+                if tick_ns is not None:
+                    to_tick.append((tick_ns - run.clock.aborted_at_ns[-1]) / 1e6)
         page.wait_for_selector("#report", timeout=120_000)
     if not to_abort:
         raise SystemExit("no scan ran long enough to be stopped; the machine is too loaded, run again")
@@ -450,10 +456,31 @@ def measure_stops(run: Running, page: Any, patient_id: str, model_id: str, stops
         f"\nstop press -> abort event at the controller: median {statistics.median(to_abort):.1f} ms, "
         f"max {max(to_abort):.1f} ms over {len(to_abort)} stops"
     )
+    if to_tick:  # on the wall-clock simulator the loop stamps ticks on this machine's monotonic clock
+        print(
+            f"abort event -> the control loop's tick that stops the robot (scan process): median "
+            f"{statistics.median(to_tick):.1f} ms, max {max(to_tick):.1f} ms; stop press -> that tick: median "
+            f"{statistics.median(to_abort) + statistics.median(to_tick):.1f} ms (sum of the medians)"
+        )
     print(
         f"stop press -> 'Robot stopped' on screen (after retract): median "
         f"{statistics.median(to_screen):.0f} ms, max {max(to_screen):.0f} ms"
     )
+
+
+def _abort_tick_ns(run: Running, scan_id: str) -> int | None:
+    """The tick stamp of the scan's operator abort, once the scan has ended (None: not on record)."""
+    from sonorepro.store.models import Scan
+
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        with run.app.state.context.sessions() as db:
+            scan = db.get(Scan, uuid_of(scan_id))
+            if scan is not None and scan.status not in ("scheduled", "running"):
+                stamps = [e["t_ns"] for e in scan.safety_events or [] if e.get("kind") == "operator_abort"]
+                return int(stamps[0]) if stamps else None
+        time.sleep(0.2)
+    return None
 
 
 def main() -> int:
