@@ -162,6 +162,12 @@ class MemoryRecorder:
     def column(self, name: str) -> FloatArray:
         return np.array([row[name] for row in self.control], dtype=float)
 
+    def before_retract(self) -> NDArray[np.bool_]:
+        """Control rows written before the retract began (the loop records the retract too)."""
+        t = np.array([row["t_ns"] for row in self.control])
+        starts = [t_ns for t_ns, kind, data in self.events if kind == "phase" and data["phase"] == "retract"]
+        return t < starts[0] if starts else np.ones(t.shape, dtype=bool)
+
 
 class ScriptedProfile:
     """A ``ForceProfile`` whose target is ``base_n`` until ``at_s`` (model time) and ``after`` from then on:

@@ -31,10 +31,10 @@ BIAS_TOLERANCE_N = 0.15
 
 
 def _settled(recorder, settle_s: float = 0.5) -> np.ndarray:
-    """Rows of the scan phase from ``settle_s`` after contact on."""
+    """Rows of the scan phase from ``settle_s`` after contact on, up to the retract."""
     t = np.array([row["t_ns"] for row in recorder.control]) * 1e-9
     scan_start = next(t_ns for t_ns, kind, data in recorder.events if kind == "phase" and data["phase"] == "scan")
-    return t >= scan_start * 1e-9 + settle_s
+    return (t >= scan_start * 1e-9 + settle_s) & recorder.before_retract()
 
 
 @pytest.mark.parametrize("seed", [3, 4])
@@ -96,9 +96,16 @@ def test_scan_writes_a_readable_recording_with_images(world, plan_for, tmp_path)
         )
     assert result.status == "completed"
     recording = read_recording(path)
-    assert recording.robot.t_ns.size == result.ticks
-    assert recording.control.t_ns.size == result.ticks
-    assert np.all(np.diff(recording.control.t_ns) == 2_000_000)  # one row per 2 ms tick
+    # Every tick is on record: the move to the start, the descent and the scan (``result.ticks``), the retract.
+    marks = {(e.data["phase"], e.data.get("stage")): e.t_ns for e in recording.events if e.kind == "phase"}
+    t = recording.control.t_ns
+    assert recording.robot.t_ns.size == t.size
+    assert t[0] <= marks[("approach", "move_to_start")] + 2_000_000
+    assert t[-1] >= marks[("done", None)] - 2_000_000
+    servoed = (t >= marks[("approach", "descent")]) & (t < marks[("retract", None)])
+    assert abs(int(servoed.sum()) - result.ticks) <= 1
+    assert np.all(np.diff(t) >= 2_000_000)  # one row per 2 ms tick, never two for one robot state
+    assert np.all(np.diff(t[servoed]) == 2_000_000)
     assert recording.images.t_ns.size >= 0.9 * 25 * result.scan_duration_s  # 25 fps while touching
     phases = [(e.data["phase"], e.data.get("stage")) for e in recording.events if e.kind == "phase"]
     assert phases == [
@@ -161,6 +168,26 @@ class _SpreadProfile(ConstantProfile):
         return np.full(t.shape, self.force_n), np.where(t > 0.5 * self.duration_s, 4.0, 0.0)
 
 
+def test_a_recorder_failing_during_the_retract_does_not_stop_the_retract(kit, world, plan_for) -> None:
+    class FullDiskAtRetract(kit.MemoryRecorder):
+        def write_control(self, t_ns: int, **values: Any) -> None:
+            if any(kind == "phase" and data["phase"] == "retract" for _, kind, data in self.events):
+                raise OSError(28, "No space left on device")
+            super().write_control(t_ns, **values)
+
+    recorder = FullDiskAtRetract()
+    result = run_scan(
+        world.robot,
+        ConstantProfile(6.0, 1.0, 0.01),
+        plan_for(world, 0.01),
+        ControlConfig(safety=QUICK_RETRACT),
+        writer=recorder,
+    )
+    assert result.final_state == "retracted"  # the full retract, unrecorded
+    assert not world.last_contact.in_contact
+    assert result.stats["recording_failed"] == 1.0
+
+
 def test_variance_softening_slows_force_tracking_where_demonstrations_disagree(kit, world_with, plan_for) -> None:
     def run(softening: float):
         world = world_with(seed=5)
@@ -170,12 +197,12 @@ def test_variance_softening_slows_force_tracking_where_demonstrations_disagree(k
         return recorder
 
     plain, soft = run(0.0), run(1.0)
-    assert np.all(soft.column("target_std")[-200:] == pytest.approx(2.0))
+    assert np.all(soft.column("target_std")[soft.before_retract()][-200:] == pytest.approx(2.0))
     assert np.all(plain.column("target_std") == 0.0)  # the variance is not even queried when the option is off
     # A softer probe axis (damping x (1 + 1 * 2 N) = 3x) moves the command less for the same force noise: the
     # tick-to-tick steps of the commanded depth shrink (the measured force's swings are the sensor's own noise).
-    swing_plain = np.std(np.diff(plain.column("commanded_position")[-600:, 2]))
-    swing_soft = np.std(np.diff(soft.column("commanded_position")[-600:, 2]))
+    swing_plain = np.std(np.diff(plain.column("commanded_position")[plain.before_retract()][-600:, 2]))
+    swing_soft = np.std(np.diff(soft.column("commanded_position")[soft.before_retract()][-600:, 2]))
     assert swing_soft < 0.8 * swing_plain  # measured 0.60 at seed 5
 
 
@@ -232,4 +259,7 @@ def test_a_robot_state_that_stops_updating_is_recorded_once_and_the_watchdog_end
     assert result.stats["recording_failed"] == 0.0
     recording = read_recording(path)
     assert np.all(np.diff(recording.robot.t_ns) > 0)
-    assert recording.robot.t_ns.size < result.ticks  # the stale ticks wrote nothing
+    marks = {(e.data["phase"], e.data.get("stage")): e.t_ns for e in recording.events if e.kind == "phase"}
+    t = recording.robot.t_ns
+    servoed = (t >= marks[("approach", "descent")]) & (t < marks[("retract", None)])
+    assert servoed.sum() < result.ticks  # the stale ticks wrote nothing

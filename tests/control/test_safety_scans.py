@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -156,7 +156,7 @@ def test_the_target_floor_keeps_the_probe_coupled(kit, world, plan_for) -> None:
     result, recorder, _ = _scan(kit, world, plan_for(world, 0.02), profile)
     assert result.status == "completed"
     assert [e.kind for e in result.safety_events] == [SafetyKind.TARGET_CLAMPED]
-    assert recorder.column("target_force")[-100:] == pytest.approx(2.0)
+    assert recorder.column("target_force")[recorder.before_retract()][-100:] == pytest.approx(2.0)
 
 
 def test_no_contact_on_approach(kit, world) -> None:
@@ -189,9 +189,16 @@ def test_operator_abort_from_another_thread_is_seen_within_one_tick(kit, world, 
     abort = threading.Event()
 
     class AbortingRecorder(kit.MemoryRecorder):
+        rows_at: ClassVar[dict[str, int]] = {}  # rows written when each phase began (one recorder per test)
+
+        def write_event(self, t_ns: int, kind: str, data: Any) -> None:
+            super().write_event(t_ns, kind, data)
+            if kind == "phase":
+                self.rows_at.setdefault(data["phase"], len(self.control))
+
         def write_control(self, t_ns: int, **values: Any) -> None:
             super().write_control(t_ns, **values)
-            if len(self.control) == 600:  # mid-scan: the UI thread presses abort
+            if "scan" in self.rows_at and len(self.control) - self.rows_at["scan"] == 300:  # mid-scan: press
                 presser = threading.Thread(target=abort.set)
                 presser.start()
                 presser.join()
@@ -200,7 +207,8 @@ def test_operator_abort_from_another_thread_is_seen_within_one_tick(kit, world, 
     recorder = AbortingRecorder()
     result = run_scan(robot, _profile(), plan_for(world, 0.02), _config(), writer=recorder, abort=abort)
     _assert_stopped_by(SafetyKind.OPERATOR_ABORT, result, recorder, robot, world)
-    assert len(recorder.control) == 600  # the very next tick stopped: no further command
+    assert recorder.rows_at["retract"] - recorder.rows_at["scan"] == 300
+    # the very next tick stopped: no further scan command, only the retract (recorded too)
     assert result.status == "aborted"
 
 
@@ -209,12 +217,12 @@ def test_nan_model_output_never_reaches_the_robot(kit, world, plan_for) -> None:
     result, recorder, robot = _scan(kit, world, plan_for(world, 0.02), profile)
     _assert_stopped_by(SafetyKind.MODEL_FAULT, result, recorder, robot, world)
     assert np.all(np.isfinite(recorder.column("target_force")))
-    # The faulty tick sent nothing: one servo target per recorded scan tick (the moves before and the retract
-    # after are outside the scan ticks' span).
+    # The faulty tick sent nothing: one servo target per recorded tick before the stop (the move to the start
+    # included: it is recorded too).
     first_tick_ns = recorder.control[0]["t_ns"]
     stop_ns = next(e.t_ns for e in result.safety_events if e.stops)
     sent = [t for t, _ in robot.servo_targets if t >= first_tick_ns]
-    assert len([t for t in sent if t < stop_ns]) == len(recorder.control)
+    assert len([t for t in sent if t < stop_ns]) == len([row for row in recorder.control if row["t_ns"] < stop_ns])
     assert len([t for t in sent if t == stop_ns]) <= 1  # at the stop's instant only the retract's first target
 
 

@@ -219,6 +219,7 @@ class _Scan:
         self.events: list[SafetyEvent] = []
         self.ticks = 0
         self.last_recorded_ns: int | None = None  # the robot state last written (a state is written once)
+        self.last_progress = 0.0  # along the reference; a streamed move (to the start, the retract) keeps it
         self.scan_start_ns: int | None = None
         self.scan_end_ns: int | None = None
         self.telemetry_every = max(1, round(config.rate_hz / config.telemetry_rate_hz))
@@ -281,6 +282,34 @@ class _Scan:
         progress: float,
         phase: Phase,
     ) -> None:
+        self.record_rows(state, command.pose, contact_n, target_n, std_n, progress)
+        if self.pump is not None and self.ticks % self.telemetry_every == 0:
+            self.pump.offer(
+                Telemetry(
+                    state.t_ns,
+                    phase,
+                    contact_n,
+                    target_n,
+                    std_n,
+                    progress,
+                    state.tcp_pose.position,
+                    state.tcp_pose.orientation,
+                    state.joint_positions,
+                    command.pose.position,
+                )
+            )
+
+    def record_rows(
+        self, state: RobotState, commanded: Pose, contact_n: float, target_n: float, std_n: float, progress: float
+    ) -> None:
+        """The robot and control rows of one tick, and the ultrasound frames that arrived since the last one.
+
+        Streamed moves (to the start, the retract) are recorded too: the record shows how the probe reached the
+        patient and how it left. Raises what the recorder raises; nothing is written once it has failed.
+        """
+        self.last_progress = progress
+        if self.writer_failed:
+            return
         # A tick that got no new robot state (the robot's sample is late; the stale-sensor watchdog bounds how long)
         # writes nothing: the recording keeps one row per robot sample, in strictly increasing time.
         fresh = self.last_recorded_ns is None or state.t_ns > self.last_recorded_ns
@@ -302,8 +331,8 @@ class _Scan:
                 target_force=target_n,
                 target_std=std_n,
                 progress=progress,
-                commanded_position=command.pose.position,
-                commanded_orientation_wxyz=command.pose.orientation,
+                commanded_position=commanded.position,
+                commanded_orientation_wxyz=commanded.orientation,
             )
             if self.ultrasound is not None and self.images is not None and not self.images_lost:
                 try:
@@ -317,21 +346,6 @@ class _Scan:
                     frames = []
                 for frame in frames:
                     self.images.offer(frame)
-        if self.pump is not None and self.ticks % self.telemetry_every == 0:
-            self.pump.offer(
-                Telemetry(
-                    state.t_ns,
-                    phase,
-                    contact_n,
-                    target_n,
-                    std_n,
-                    progress,
-                    state.tcp_pose.position,
-                    state.tcp_pose.orientation,
-                    state.joint_positions,
-                    command.pose.position,
-                )
-            )
 
     # -- phases -----------------------------------------------------------------------------------------------
     def move_to_hover(self) -> SafetyEvent | None:
@@ -458,6 +472,15 @@ class _Scan:
                 return SafetyEvent(tick_ns, SafetyKind.PROTECTIVE_STOP, f"robot refused the move: {error}")
             except DeviceError as error:
                 return SafetyEvent(tick_ns, SafetyKind.DEVICE_FAULT, f"robot move command failed: {error}")
+            try:
+                self.record_rows(state, pose, contact_n, 0.0, 0.0, self.last_progress)
+            except Exception as error:
+                # A broken recording never holds the probe on the patient: the retract goes on unrecorded, a move
+                # towards the patient stops.
+                self.writer_failed = True
+                _log.exception("recording a streamed move failed")
+                if not retracting:
+                    return SafetyEvent(tick_ns, SafetyKind.INTERNAL_FAULT, f"recording failed: {error!r}")
             if self.pump is not None and (notice is not None or sent % self.telemetry_every == 0):
                 pose_now = state.tcp_pose
                 self.pump.offer(
