@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -118,21 +119,21 @@ def test_scan_writes_a_readable_recording_with_images(world, plan_for, tmp_path)
     assert np.max(recording.control.target_force) == pytest.approx(6.0)
 
 
-def test_a_failing_recorder_stops_the_scan_and_retracts(kit, world, plan_for) -> None:
+def _scan_onto_a_full_disk(kit, world, plan_for, full: Callable[[Any], bool]) -> Any:
+    """A 20 mm scan whose recorder raises "No space left on device" on every control row once ``full(it)``."""
+
     class FullDisk(kit.MemoryRecorder):
         def write_control(self, t_ns: int, **values: Any) -> None:
-            if len(self.control) == 700:
+            if full(self):
                 raise OSError(28, "No space left on device")
             super().write_control(t_ns, **values)
 
-    recorder = FullDisk()
-    result = run_scan(
-        world.robot,
-        ConstantProfile(6.0, 2.0, 0.02),
-        plan_for(world, 0.02),
-        ControlConfig(safety=QUICK_RETRACT),
-        writer=recorder,
-    )
+    config = ControlConfig(safety=QUICK_RETRACT)
+    return run_scan(world.robot, ConstantProfile(6.0, 2.0, 0.02), plan_for(world, 0.02), config, writer=FullDisk())
+
+
+def test_a_failing_recorder_stops_the_scan_and_retracts(kit, world, plan_for) -> None:
+    result = _scan_onto_a_full_disk(kit, world, plan_for, lambda recorder: len(recorder.control) == 1200)
     assert result.status == "failed"
     assert [e.kind.value for e in result.safety_events] == ["internal_fault"]
     assert "No space left" in result.safety_events[0].message
@@ -169,20 +170,11 @@ class _SpreadProfile(ConstantProfile):
 
 
 def test_a_recorder_failing_during_the_retract_does_not_stop_the_retract(kit, world, plan_for) -> None:
-    class FullDiskAtRetract(kit.MemoryRecorder):
-        def write_control(self, t_ns: int, **values: Any) -> None:
-            if any(kind == "phase" and data["phase"] == "retract" for _, kind, data in self.events):
-                raise OSError(28, "No space left on device")
-            super().write_control(t_ns, **values)
+    def retracting(recorder: Any) -> bool:
+        return any(kind == "phase" and data["phase"] == "retract" for _, kind, data in recorder.events)
 
-    recorder = FullDiskAtRetract()
-    result = run_scan(
-        world.robot,
-        ConstantProfile(6.0, 1.0, 0.01),
-        plan_for(world, 0.01),
-        ControlConfig(safety=QUICK_RETRACT),
-        writer=recorder,
-    )
+    result = _scan_onto_a_full_disk(kit, world, plan_for, retracting)
+    assert result.status == "completed"
     assert result.final_state == "retracted"  # the full retract, unrecorded
     assert not world.last_contact.in_contact
     assert result.stats["recording_failed"] == 1.0
