@@ -36,7 +36,8 @@ def launch_chromium(playwright: Any) -> Any:
 
 
 def scan_until_aborted(request: ScanRequest) -> ScanOutcome:
-    """Publishes a state every 10 ms until aborted; reports its process id and whether it held the scan lock."""
+    """Publishes a state every 10 ms until aborted; reports its process id, whether it held the scan lock, and how
+    its thread is scheduled."""
     import time
 
     from sonorepro.services.scan_process import wait_until_released
@@ -45,7 +46,12 @@ def scan_until_aborted(request: ScanRequest) -> ScanOutcome:
     lock_held = not wait_until_released(request.recording_path.parent, timeout_s=0.0)
     while not request.abort.wait(0.01):
         request.hub.publish_state({"t_s": time.monotonic(), "progress": 0.5})
-    return ScanOutcome(status="aborted", safety_events=[{"pid": os.getpid(), "lock_held": lock_held}])
+    scheduling = {
+        "policy": os.sched_getscheduler(0),
+        "priority": os.sched_getparam(0).sched_priority,
+        "niceness": os.getpriority(os.PRIO_PROCESS, 0),
+    }
+    return ScanOutcome(status="aborted", safety_events=[{"pid": os.getpid(), "lock_held": lock_held, **scheduling}])
 
 
 def scan_that_dies(request: ScanRequest) -> ScanOutcome:

@@ -51,6 +51,7 @@ PRELOAD = (
     "sonorepro.hardware.simulator.world",
 )
 _ABORT = "abort"
+HELPER_PRIORITY_BELOW = 10  # the scan process's other threads run this far below the control loop (SCHED_FIFO)
 _EVENTS_BUFFERED = 256  # ~5 s of telemetry at 50 Hz; beyond that the oldest is dropped, never a tick
 
 
@@ -241,9 +242,13 @@ def _scan_process_main(
 
     # Before any thread starts, so that every thread of the process inherits it: the loop's helpers hold the
     # interpreter lock in turn with it, and one of them preempted by a browser while holding it would stall the
-    # real-time loop as surely as a late wake-up (priority inversion through the lock).
+    # real-time loop as surely as a late wake-up (priority inversion through the lock). The helpers run one step
+    # below the loop (which raises its own thread to ``realtime_priority`` while it ticks): under SCHED_FIFO equal
+    # priorities never preempt each other, and two busy helpers on two cores kept the waking loop off both.
     _set_niceness(request.niceness)
-    with realtime_scheduling(request.realtime_priority):
+    with realtime_scheduling(
+        max(request.realtime_priority - HELPER_PRIORITY_BELOW, 1) if request.realtime_priority else 0
+    ):
         # A thread waiting for the interpreter lock gets it after at most 1 ms instead of Python's 5 ms.
         sys.setswitchinterval(0.001)
         _run_in_this_process(target, request, commands, events)

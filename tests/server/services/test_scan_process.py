@@ -36,11 +36,29 @@ def _request(folder: Path, hub: TelemetryHub, abort: threading.Event) -> ScanReq
     )
 
 
+def _may_raise_priority() -> bool:
+    """Whether this machine lets a process ask for SCHED_FIFO (CAP_SYS_NICE or an rtprio limit)."""
+    allowed: list[bool] = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            allowed.append(True)
+        except OSError:
+            allowed.append(False)
+
+    thread = threading.Thread(target=probe)  # a thread of its own: the test runner's threads keep their policy
+    thread.start()
+    thread.join()
+    return allowed[0]
+
+
 def test_abort_and_telemetry_cross_into_the_scan_process(tmp_path: Path) -> None:
     hub, abort = TelemetryHub(), threading.Event()
     outcomes: list[ScanOutcome] = []
     executor = ProcessExecutor(scan_until_aborted)
-    runner = threading.Thread(target=lambda: outcomes.append(executor(_request(tmp_path, hub, abort))))
+    request = dataclasses.replace(_request(tmp_path, hub, abort), niceness=-5, realtime_priority=30)
+    runner = threading.Thread(target=lambda: outcomes.append(executor(request)))
     runner.start()
     deadline = time.monotonic() + 30
     while hub.stats.states_offered < 3 and time.monotonic() < deadline:
@@ -54,6 +72,9 @@ def test_abort_and_telemetry_cross_into_the_scan_process(tmp_path: Path) -> None
     assert outcome.status == "aborted"
     assert outcome.safety_events[0]["pid"] != os.getpid()
     assert outcome.safety_events[0]["lock_held"]  # the recording's folder was locked while it ran ...
+    if _may_raise_priority():  # the scan's helpers run under SCHED_FIFO one step (10) below its control loop
+        scheduled = {k: outcome.safety_events[0][k] for k in ("policy", "priority", "niceness")}
+        assert scheduled == {"policy": os.SCHED_FIFO, "priority": 20, "niceness": -5}
     assert wait_until_released(tmp_path, timeout_s=0.0)  # ... and is free once it ended
     assert (tmp_path / LOCK_NAME).is_file()
     assert not any(p.name.startswith("sonorepro-scan-") for p in multiprocessing.active_children())
