@@ -6,6 +6,7 @@ package imports numpy and mcap only (OpenCV lazily, for the PNG frames); device 
 ``sonorepro.recording.capture``, which is not imported here.
 """
 
+from sonorepro.recording._files import marker_is_locked
 from sonorepro.recording.errors import RecordingError
 from sonorepro.recording.reader import read_recording
 from sonorepro.recording.recovery import RecoveryReport, find_unfinished, recover_all, recover_recording
@@ -33,6 +34,7 @@ __all__ = [
     "RobotStream",
     "WrenchStream",
     "find_unfinished",
+    "marker_is_locked",
     "read_recording",
     "recover_all",
     "recover_recording",

@@ -51,7 +51,8 @@ def create_locked_marker(marker: Path, info: dict[str, str]) -> int:
 
 
 def marker_is_locked(marker: Path) -> bool:
-    """True while a live writer holds ``marker``'s lock (the recording is being written right now)."""
+    """True while a live process holds an exclusive ``flock`` on ``marker``: a writer on its recording's marker (the
+    recording is being written right now), a scan process on its ``scan.lock``."""
     try:
         fd = os.open(marker, os.O_RDONLY)
     except FileNotFoundError:

@@ -55,14 +55,6 @@ HELPER_PRIORITY_BELOW = 10  # the scan process's other threads run this far belo
 _EVENTS_BUFFERED = 256  # ~5 s of telemetry at 50 Hz; beyond that the oldest is dropped, never a tick
 
 
-def execute_scan(request: ScanRequest) -> ScanOutcome:
-    """The control loop on the request's robot (:func:`sonorepro.services.scan_runtime.execute_scan`), imported
-    in the scan process only."""
-    from sonorepro.services.scan_runtime import execute_scan as run
-
-    return run(request)
-
-
 def _context() -> multiprocessing.context.ForkServerContext:
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(list(PRELOAD))
@@ -120,11 +112,10 @@ class ProcessExecutor:
             commands_out.close()
             events_in.close()
             process.join()
-        if outcome is None:
+        if outcome is None:  # the scan manager recovers the recording it left open
             outcome = ScanOutcome(
                 status="failed", error=f"the scan process ended without a result (exit code {process.exitcode})"
             )
-            _recover_left_recording(request.recording_path)
         return outcome
 
 
@@ -149,17 +140,6 @@ def _receive(events: Connection, hub: TelemetryHub) -> ScanOutcome | None:
             hub.publish_image(payload[0], payload[1], payload[2])
         elif kind == "outcome":
             return cast(ScanOutcome, payload[0])
-
-
-def _recover_left_recording(path: Path) -> None:
-    if not path.is_file():
-        return
-    try:
-        from sonorepro.recording import recover_recording
-
-        recover_recording(path)
-    except Exception:  # the file is still stored as found, for investigation
-        log.exception("recording %s left by a dead scan process could not be recovered", path)
 
 
 class _PipeHub:
@@ -273,18 +253,11 @@ def _run_in_this_process(target: ScanExecutor, request: ScanRequest, commands: C
 
 def wait_until_released(work_dir: Path, timeout_s: float) -> bool:
     """Wait until no scan process holds the lock in ``work_dir`` (an orphan still retracting); True when free."""
-    lock_path = work_dir / LOCK_NAME
-    if not lock_path.is_file():
-        return True
+    from sonorepro.recording import marker_is_locked
+
     deadline = time.monotonic() + timeout_s
-    with lock_path.open("a") as handle:
-        while True:
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                if time.monotonic() >= deadline:
-                    return False
-                time.sleep(0.1)
-                continue
-            fcntl.flock(handle, fcntl.LOCK_UN)
-            return True
+    while marker_is_locked(work_dir / LOCK_NAME):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.1)
+    return True

@@ -114,7 +114,9 @@ class _Running:
     hub: TelemetryHub
 
 
-def _in_thread(request: ScanRequest) -> ScanOutcome:
+def run_control_loop(request: ScanRequest) -> ScanOutcome:
+    """The control loop on the request's robot (:func:`sonorepro.services.scan_runtime.execute_scan`), imported
+    only when a scan runs (in the scan process, or in the scan's thread)."""
     from sonorepro.services.scan_runtime import execute_scan
 
     return execute_scan(request)
@@ -124,10 +126,10 @@ def default_executor(settings: Settings) -> ScanExecutor:
     """How this server runs scans: the control loop in a process of its own (``settings.scan_process``, see
     :mod:`sonorepro.services.scan_process`) or in the scan's thread of the server."""
     if not settings.scan_process:
-        return _in_thread
-    from sonorepro.services.scan_process import ProcessExecutor, execute_scan
+        return run_control_loop
+    from sonorepro.services.scan_process import ProcessExecutor
 
-    return ProcessExecutor(execute_scan)
+    return ProcessExecutor(run_control_loop)
 
 
 class ScanManager:
@@ -331,7 +333,8 @@ class ScanManager:
             "finished_at": utcnow(),
         }
         if request.recording_path.is_file():
-            values["recording_sha256"] = self.blobs.put_file(request.recording_path)
+            # A loop that died (its scan process killed, say) left the file open: recovered before it is stored.
+            values["recording_sha256"] = self._store_recording(request.recording_path)
             try:
                 metrics = self._metrics(request.recording_path, validation)
             except Exception as error:  # metrics are a report; a scan that ran is still recorded
@@ -437,7 +440,7 @@ class ScanManager:
                 scan.finished_at = utcnow()
                 recording = self.settings.recordings_dir / str(scan.id) / "scan.mcap"
                 if recording.is_file():
-                    scan.recording_sha256 = self._recover(recording)
+                    scan.recording_sha256 = self._store_recording(recording)
                 audit.record(
                     db,
                     None,
@@ -451,13 +454,16 @@ class ScanManager:
             db.commit()
             return len(stale)
 
-    def _recover(self, recording: Path) -> str | None:
-        try:
-            from sonorepro.recording import recover_recording
+    def _store_recording(self, recording: Path) -> str:
+        """Store ``recording`` in the blob store, recovered first when a crash left it open (one a live writer
+        still holds, or that cannot be recovered, is stored as found, for investigation)."""
+        from sonorepro.recording import find_unfinished, recover_recording
 
-            recover_recording(recording)
-        except Exception:  # an unrecoverable file is still kept as it is, for investigation
-            log.exception("recording %s could not be recovered; storing it as found", recording)
+        if recording in find_unfinished(recording.parent):
+            try:
+                recover_recording(recording)
+            except Exception:
+                log.exception("recording %s could not be recovered; storing it as found", recording)
         return self.blobs.put_file(recording)
 
 

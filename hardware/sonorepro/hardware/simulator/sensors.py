@@ -435,9 +435,12 @@ class SimulatedUltrasound(_BufferedDevice[UltrasoundFrame]):
 
     def _render_queued(self) -> None:
         while (frame := self._pending.get()) is not None:
-            image = self.renderer.render(frame.tip, frame.probe_axis, frame.contact, frame.sections)
-            self.frames_rendered += 1
-            self._push(UltrasoundFrame(frame.t_ns, image, self.renderer.mm_per_pixel))  # deque appends are atomic
+            self._render(frame)
+
+    def _render(self, frame: _FrameToRender) -> None:
+        image = self.renderer.render(frame.tip, frame.probe_axis, frame.contact, frame.sections)
+        self.frames_rendered += 1
+        self._push(UltrasoundFrame(frame.t_ns, image, self.renderer.mm_per_pixel))  # deque appends are atomic
 
     def _sample(self, t_ns: int, t_s: float, tip: FloatArray, probe_axis: FloatArray, contact: Contact) -> None:
         if not self._connected:
@@ -451,13 +454,11 @@ class SimulatedUltrasound(_BufferedDevice[UltrasoundFrame]):
             self._count_lost()
             return
         sections = self._tissue.cross_section(tip, probe_axis, contact.indentation_m, t_s)
-        if self._background:
-            try:
-                self._pending.put_nowait(_FrameToRender(t_ns, tip.copy(), probe_axis.copy(), contact, sections))
-            except queue.Full:  # the scanner is still busy with the previous frame
-                self._count_lost()
+        frame = _FrameToRender(t_ns, tip.copy(), probe_axis.copy(), contact, sections)
+        if not self._background:
+            self._render(frame)
             return
-        renderer = self.renderer
-        image = renderer.render(tip, probe_axis, contact, sections)
-        self.frames_rendered += 1
-        self._push(UltrasoundFrame(t_ns, image, renderer.mm_per_pixel))
+        try:
+            self._pending.put_nowait(frame)
+        except queue.Full:  # the scanner is still busy with the previous frame
+            self._count_lost()
