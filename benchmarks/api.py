@@ -15,12 +15,15 @@ The reads are measured two ways, each endpoint on its own:
   (no coordinated omission). The default rates, 1 and 2 requests per second per client (100 req/s for 50
   clients), cover the UI's polling with margin; ``--rates`` tries more.
 
+Last, the same closed loop against a FastAPI app whose endpoint does nothing (``_floor_app.py``): what this
+machine allows any FastAPI server at that concurrency, so the gap above it is the server's own work.
+
 The load generator runs in this process on asyncio with one keep-alive HTTP/1.1 connection per client and a
 minimal client (``Connection`` below): httpx's async client costs about 0.9 ms of CPU per request on the 2-core
 machine, as much as the server's cheapest read, so it would measure itself. Client and server still share the
 machine's cores: each run prints the client's CPU use and the server's CPU per request.
 
-    .venv/bin/python benchmarks/api.py [--clients 50] [--requests 20] [--rates 1,2] [--seconds 8]
+    .venv/bin/python benchmarks/api.py [--clients 50] [--requests 20] [--rates 1,2] [--seconds 8] [--server-path DIR]
 """
 
 from __future__ import annotations
@@ -77,7 +80,7 @@ def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
 
 
-def start_server(folder: Path) -> tuple[subprocess.Popen[bytes], str]:
+def start_server(folder: Path, server_path: Path | None = None) -> tuple[subprocess.Popen[bytes], str]:
     """Seed a user, then run ``sonorepro serve`` in its own process (a client in the same process would share
     the server's GIL and measure itself)."""
     from sonorepro.services import users
@@ -89,10 +92,10 @@ def start_server(folder: Path) -> tuple[subprocess.Popen[bytes], str]:
     with context.sessions() as db:
         users.create_user(db, None, "bench", PASSWORD, "clinician")
     context.stop()
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
+    port = _free_port()
     env = {**os.environ, **{f"SONOREPRO_{k.upper()}": str(v) for k, v in FAST_HASH.items()}}
+    if server_path is not None:  # another checkout's server (a git worktree of an earlier commit), to compare
+        env["PYTHONPATH"] = str(server_path.resolve() / "backend")
     process = subprocess.Popen(
         [sys.executable, "-m", "sonorepro.cli.main", "serve", "--port", str(port), "--data-dir", str(folder)],
         env=env,
@@ -325,6 +328,56 @@ async def read_latency(
             await connection.close()
 
 
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+async def framework_floor(args: argparse.Namespace) -> None:
+    """Closed-loop throughput of :mod:`_floor_app` (FastAPI, one endpoint that does nothing) under uvicorn."""
+    port = _free_port()
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "_floor_app:app",
+            "--app-dir",
+            str(Path(__file__).parent),
+            "--port",
+            str(port),
+            "--no-access-log",
+            "--log-level",
+            "warning",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                connections = [await Connection.open("127.0.0.1", port, {}) for _ in range(args.clients)]
+                break
+            except OSError:
+                if time.monotonic() > deadline or process.poll() is not None:
+                    raise SystemExit("the floor app did not start") from None
+                await asyncio.sleep(0.2)
+        await closed_loop(connections, "/floor", 5)  # warm
+        run = await _measure(process.pid, closed_loop(connections, "/floor", args.requests * 4))
+        print(
+            "framework floor (FastAPI, an endpoint that does nothing, same load): "
+            f"{len(run.latencies) / run.wall_s:4.0f} req/s  p50 {run.p50_ms:6.1f} ms  p95 {run.p95_ms:6.1f} ms  "
+            f"({run.costs()})"
+        )
+        for connection in connections:
+            await connection.close()
+    finally:
+        process.terminate()
+        process.wait(30)
+
+
 def upload_rate(client: httpx.Client, patient: str, count: int) -> list[str]:
     files = [colect_csv(seed, 20.0) for seed in range(count)]
     ids = []
@@ -434,10 +487,16 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=8.0, help="open loop: seconds per endpoint and rate")
     parser.add_argument("--uploads", type=int, default=5)
     parser.add_argument("--aborts", type=int, default=3)
+    parser.add_argument(
+        "--server-path",
+        type=Path,
+        help="run the server from this checkout instead (e.g. `git worktree add ../before HEAD~1`): alternate runs "
+        "with and without it to compare two commits on a machine whose speed drifts",
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        server, base = start_server(folder / "server")
+        server, base = start_server(folder / "server", args.server_path)
         try:
             with httpx.Client(base_url=base, timeout=60) as client:
                 token = client.post("/auth/token", data={"username": "bench", "password": PASSWORD}).json()
@@ -460,6 +519,7 @@ def main() -> None:
             )
             asyncio.run(read_latency(base, token["access_token"], server.pid, reads, args))
             print(f"after the reads: {_machine()} (other work on the machine lengthens the tails)")
+            asyncio.run(framework_floor(args))
         finally:
             server.terminate()
             server.wait(30)

@@ -61,6 +61,12 @@ class Settings(BaseSettings):
     queue: Literal["embedded", "redis"] = "embedded"
     redis_url: str = "redis://127.0.0.1:6379/0"
     queue_name: str = Field(default="sonorepro", description="rq queue name (also the Redis key prefix of jobs).")
+    # Requests queue for these threads (every blocking endpoint runs in one); the database pool holds a connection
+    # for each and some for the server's own background work, so a request never waits for a connection.
+    api_threads: int = Field(default=16, ge=1, le=256, description="Worker threads serving blocking API requests.")
+    # Every write is in the audit trail with its user; a line per request (address, path, status) is what a reverse
+    # proxy in front logs anyway, and formatting it cost about a quarter of a cheap read's time on the 2-core server.
+    access_log: bool = Field(default=False, description="Log one line per HTTP request (uvicorn's access log).")
     max_upload_bytes: int = Field(default=256 * 1024 * 1024, gt=0, description="Largest demonstration upload.")
     session_ttl_s: int = Field(default=8 * 3600, gt=0, description="Browser session lifetime.")
     cookie_secure: bool = Field(default=False, description="Send session cookies only over HTTPS.")

@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import gc
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterator, Sequence
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import anyio.to_thread
 from fastapi import FastAPI
 from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
+from starlette.routing import BaseRoute
 
 from sonorepro.api import errors
+from sonorepro.api.deps import ROUTED_MARK
 from sonorepro.api.routers import (
     audit,
     auth,
@@ -42,6 +45,22 @@ API_PREFIX = "/api/v1"
 def _operation_id(route: APIRoute) -> str:
     # Readable ids for generated clients: "patients-create_patient".
     return f"{route.tags[0]}-{route.name}" if route.tags else route.name
+
+
+def _api_routes(routes: Sequence[BaseRoute]) -> Iterator[APIRoute]:
+    for route in routes:
+        if isinstance(route, APIRoute):
+            yield route
+        included = getattr(route, "original_router", None)  # FastAPI keeps an included router as one route
+        if included is not None:
+            yield from _api_routes(included.routes)
+
+
+def check_routes(app: FastAPI) -> None:
+    """Every API route must come from a :class:`deps.Router`: only it resolves the deferred credential checks."""
+    unrouted = [route.path for route in _api_routes(app.routes) if not getattr(route.endpoint, ROUTED_MARK, False)]
+    if unrouted:
+        raise TypeError(f"routes not registered through sonorepro.api.deps.Router: {', '.join(unrouted)}")
 
 
 def _frontend_dist(settings: Settings) -> Path | None:
@@ -89,6 +108,9 @@ def create_app(
 
             server.scans.executor = with_live_view(server.scans.executor, view)
         server.start()
+        # Blocking requests queue here for a thread (and so for a pooled connection: one per thread, see
+        # build_context), not inside the pool, where a request would wait holding its thread.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         # What exists now (modules, settings, the live view's robot meshes: about 220,000 objects) lives as long as
         # the server. Frozen out of the cyclic collector, a full collection no longer walks it: that walk came about
         # every 10 s at 100 requests/s and stalled every request in flight for 100-200 ms on the 2-core server.
@@ -131,6 +153,7 @@ def create_app(
         audit,
     ):
         app.include_router(module.router, prefix=API_PREFIX)
+    check_routes(app)
     dist = _frontend_dist(settings)
     if dist is not None:
         app.mount("/", StaticFiles(directory=dist, html=True), name="frontend")

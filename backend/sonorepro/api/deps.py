@@ -4,19 +4,24 @@ Authentication is a bearer token (``Authorization: Bearer ...``, scripts) or the
 Cookie-authenticated writes must carry the session's CSRF token in ``X-CSRF-Token``: a cross-site form can make the
 browser send the cookie but cannot read the token.
 
-FastAPI runs every plain ``def`` dependency in a worker thread of its own, a hand-off that costs 0.1 to 0.4 ms on
-the 2-core server (more when the thread has gone idle or the machine is busy) and queues behind other requests
-under load. So the dependencies that do no I/O are ``async def`` and run on the event loop; only the credential
-lookup (a query) goes to a thread, and each endpoint to one more (:class:`Router`).
+One worker thread per request. FastAPI runs every plain ``def`` dependency and endpoint in a worker thread of its
+own; each hand-off costs 0.1 to 0.4 ms on the 2-core server and, worse, every thread that queries releases and
+retakes the interpreter lock around each SQLite call, so under load the threads of one request queue behind those
+of all others. Here every dependency is ``async def`` and does no I/O: the credential is only read from the
+request (:class:`PresentedCredential`), and checking it against the database (and the role against the user) is
+deferred to the endpoint's own worker thread, where :class:`Router` resolves it before the endpoint runs and
+closes the request's session after it (so a request holds a pooled connection only while it holds a thread).
+A request whose parameters fail validation still learns first that it is not signed in or not allowed
+(:func:`refusal_before_validation`).
 """
 
 from __future__ import annotations
 
 import functools
 import inspect
-from collections.abc import AsyncIterator, Callable, Coroutine
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, Generic, TypeVar
 from urllib.parse import urlsplit
 
 from fastapi import APIRouter, Depends, Query, Request, WebSocket
@@ -49,23 +54,32 @@ ContextDep = Annotated[ServerContext, Depends(get_context)]
 async def get_db(context: ContextDep) -> AsyncIterator[Session]:
     """One session per request; services commit their own writes, anything uncommitted is rolled back.
 
-    Making the session touches no database (it connects at its first query, in the thread of whichever dependency or
-    endpoint runs that query), so it is made here on the event loop. Closing it, after the response, returns a held
-    connection to the pool, which rolls back. On PostgreSQL that is a round trip, so it runs in a thread; on SQLite
-    it is an in-process call (about 0.03 ms with the pool's bookkeeping), cheaper than the hand-off to a thread
-    (0.1 to 0.4 ms).
+    Making the session touches no database: it connects at its first query, in the endpoint's worker thread, and
+    :class:`Router` closes it there when the endpoint returns. Closing it again here, after the response, costs
+    nothing then; it matters only for a request refused before its endpoint ran (the credential's check in
+    :func:`refusal_before_validation` may have queried).
     """
     session = context.sessions()
     try:
         yield session
     finally:
         if session.in_transaction() and context.engine.dialect.name != "sqlite":
-            await run_in_threadpool(session.close)
+            await run_in_threadpool(session.close)  # a round trip to PostgreSQL: not on the event loop
         else:
             session.close()
 
 
 SessionDep = Annotated[Session, Depends(get_db)]
+
+T = TypeVar("T")
+
+
+class Deferred(Generic[T]):
+    """A dependency's value that needs a query: :class:`Router` resolves it in the endpoint's worker thread, so the
+    endpoint receives what :meth:`resolve` returns."""
+
+    def resolve(self) -> T:
+        raise NotImplementedError
 
 
 @dataclass(frozen=True)
@@ -77,50 +91,101 @@ class Principal:
     via_cookie: bool
 
 
-def get_principal(
+class PresentedCredential(Deferred[Principal]):
+    """The bearer token or session cookie a request presented, checked against the database when resolved (once
+    per request: every guard of the request shares it). Nothing of a credential is cached between requests, so a
+    revocation, logout, expiry or deactivation takes effect from the next request on."""
+
+    def __init__(self, context: ServerContext, db: Session, token: str, *, via_cookie: bool, csrf: str | None) -> None:
+        self._context = context
+        self._db = db
+        self._token = token
+        self._via_cookie = via_cookie
+        self._csrf = csrf  # the X-CSRF-Token header of a write, None for a read
+        self._principal: Principal | None = None
+
+    @property
+    def session(self) -> Session:
+        """The request's session, which the check queries."""
+        return self._db
+
+    def resolve(self) -> Principal:
+        if self._principal is None:
+            kind = TokenKind.SESSION if self._via_cookie else TokenKind.API
+            user, token = auth.resolve_token(self._db, self._context.signing_key, self._token, kind=kind)
+            if (
+                self._via_cookie
+                and self._csrf is not None
+                and not auth.csrf_matches(self._context.signing_key, token, self._csrf)
+            ):
+                raise PermissionDeniedError(f"missing or wrong {CSRF_HEADER} header; send the csrf_token from login")
+            self._principal = Principal(user=user, token=token, via_cookie=self._via_cookie)
+        return self._principal
+
+
+class UserInRole(Deferred[User]):
+    """The user behind a credential, refused (403) unless they have one of ``allowed`` (None: any role)."""
+
+    def __init__(self, credential: PresentedCredential, allowed: frozenset[str] | None, names: str) -> None:
+        self._credential = credential
+        self._allowed = allowed
+        self._names = names
+
+    @property
+    def session(self) -> Session:
+        return self._credential.session
+
+    def resolve(self) -> User:
+        user = self._credential.resolve().user
+        if self._allowed is not None and user.role not in self._allowed:
+            raise PermissionDeniedError(f"this needs the role {self._names}; you are {user.role}")
+        return user
+
+
+def _defer(request: Request, check: Deferred[Any]) -> None:
+    # Kept on the request so that a refusal still comes before a validation error (refusal_before_validation).
+    request.state.sonorepro_deferred = [*getattr(request.state, "sonorepro_deferred", ()), check]
+
+
+async def get_principal(
     request: Request,
     db: SessionDep,
     context: ContextDep,
     bearer: Annotated[str | None, Depends(_bearer)],
     cookie: Annotated[str | None, Depends(_cookie)],
-) -> Principal:
+) -> PresentedCredential:
+    """The request's credential, to be checked in the endpoint's thread; 401 at once when there is none."""
     if bearer:
-        user, token = auth.resolve_token(db, context.signing_key, bearer, kind=TokenKind.API)
-        return Principal(user=user, token=token, via_cookie=False)
-    if cookie:
-        user, token = auth.resolve_token(db, context.signing_key, cookie, kind=TokenKind.SESSION)
-        if request.method not in SAFE_METHODS and not auth.csrf_matches(
-            context.signing_key, token, request.headers.get(CSRF_HEADER)
-        ):
-            raise PermissionDeniedError(f"missing or wrong {CSRF_HEADER} header; send the csrf_token from login")
-        return Principal(user=user, token=token, via_cookie=True)
-    raise AuthenticationError("log in, or send an API token as 'Authorization: Bearer <token>'")
+        credential = PresentedCredential(context, db, bearer, via_cookie=False, csrf=None)
+    elif cookie:
+        csrf = None if request.method in SAFE_METHODS else request.headers.get(CSRF_HEADER, "")
+        credential = PresentedCredential(context, db, cookie, via_cookie=True, csrf=csrf)
+    else:
+        raise AuthenticationError("log in, or send an API token as 'Authorization: Bearer <token>'")
+    _defer(request, credential)
+    return credential
 
 
+#: The caller's :class:`Principal` (a :class:`PresentedCredential` that :class:`Router` resolves).
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
+_CredentialDep = Annotated[PresentedCredential, Depends(get_principal)]
 
 
-async def get_current_user(principal: PrincipalDep) -> User:
-    """The signed-in user (loaded with the credential: no query here)."""
-    return principal.user
-
-
-CurrentUser = Annotated[User, Depends(get_current_user)]
-
-
-def require_roles(*roles: Role) -> Callable[[User], Coroutine[None, None, User]]:
-    """A dependency that lets only users with one of ``roles`` through (403 otherwise)."""
-    allowed = {role.value for role in roles}
+def require_roles(*roles: Role) -> Callable[[Request, PresentedCredential], Any]:
+    """A dependency that lets only users with one of ``roles`` through (403 otherwise); no roles: any user."""
+    allowed = frozenset(role.value for role in roles) or None
     names = " or ".join(role.value for role in roles)
 
-    async def guard(user: CurrentUser) -> User:
-        if user.role not in allowed:
-            raise PermissionDeniedError(f"this needs the role {names}; you are {user.role}")
-        return user
+    async def guard(request: Request, credential: _CredentialDep) -> UserInRole:
+        check = UserInRole(credential, allowed, names)
+        _defer(request, check)
+        return check
 
     return guard
 
 
+#: The signed-in user, whatever their role.
+CurrentUser = Annotated[User, Depends(require_roles())]
 #: Any signed-in user may read pseudonymous records (admins see session metrics across patients).
 Reader = CurrentUser
 #: Sonographers and clinicians do the clinical work.
@@ -129,6 +194,17 @@ ClinicalUser = Annotated[User, Depends(require_roles(Role.SONOGRAPHER, Role.CLIN
 Clinician = Annotated[User, Depends(require_roles(Role.CLINICIAN))]
 #: Only admins manage users and read the audit trail.
 Admin = Annotated[User, Depends(require_roles(Role.ADMIN))]
+
+
+async def refusal_before_validation(request: Request) -> None:
+    """Raise the 401 or 403 a request has earned before it is told its parameters are wrong.
+
+    FastAPI calls the dependencies before it reports invalid parameters, so the guards have run; their checks were
+    only deferred. Only this error path pays the extra hand-off to a thread.
+    """
+    checks = getattr(request.state, "sonorepro_deferred", ())
+    if checks:
+        await run_in_threadpool(lambda: [check.resolve() for check in checks])
 
 
 @dataclass(frozen=True)
@@ -148,29 +224,94 @@ async def get_page(
 PageDep = Annotated[PageParams, Depends(get_page)]
 
 
-def _in_one_thread(endpoint: Callable[..., Any]) -> Callable[..., Coroutine[None, None, Any]]:
+def _resolved(kwargs: dict[str, Any]) -> dict[str, Any]:
+    return {name: value.resolve() if isinstance(value, Deferred) else value for name, value in kwargs.items()}
+
+
+def _close_sessions(kwargs: dict[str, Any]) -> None:
+    for value in kwargs.values():
+        if isinstance(value, Session):
+            value.close()
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+_QUICK_READ_MARK = "__sonorepro_quick_read__"
+
+
+def quick_read(endpoint: F) -> F:
+    """Mark an endpoint that only reads a few indexed rows (no file, no computation, no other service): on SQLite
+    :class:`Router` runs it on the event loop instead of in a worker thread.
+
+    SQLite runs inside this process and, in WAL mode, a read never waits for a writer, so such a read takes about
+    as long as the hand-off to a thread and back would; it holds the interpreter lock for most of that time anyway,
+    so a thread would add no parallelism. On this 2-core machine the hand-offs were the larger part of a read's
+    cost under load. Against PostgreSQL every query is a network round trip: there it keeps its thread.
+    """
+    setattr(endpoint, _QUICK_READ_MARK, True)
+    return endpoint
+
+
+def _database_is_in_process(kwargs: dict[str, Any]) -> bool:
+    for value in kwargs.values():
+        session = value if isinstance(value, Session) else getattr(value, "session", None)
+        if isinstance(session, Session):
+            return session.get_bind().dialect.name == "sqlite"
+    return True  # touches no database
+
+
+def _blocking_in_one_thread(endpoint: Callable[..., Any]) -> Callable[..., Any]:
+    on_loop_when_in_process = getattr(endpoint, _QUICK_READ_MARK, False)
+
+    def call(kwargs: dict[str, Any]) -> Any:
+        try:
+            return endpoint(**_resolved(kwargs))
+        finally:
+            _close_sessions(kwargs)  # its answer is built: the pooled connection goes back from this thread
+
     @functools.wraps(endpoint)  # FastAPI reads the parameters (the dependencies) through __wrapped__
-    async def run(*args: Any, **kwargs: Any) -> Any:
-        return await run_in_threadpool(endpoint, *args, **kwargs)
+    async def run(**kwargs: Any) -> Any:
+        if on_loop_when_in_process and _database_is_in_process(kwargs):
+            return call(kwargs)
+        return await run_in_threadpool(call, kwargs)
 
     return run
 
 
+def _async_with_checks(endpoint: Callable[..., Any]) -> Callable[..., Any]:
+    @functools.wraps(endpoint)
+    async def run(**kwargs: Any) -> Any:
+        if any(isinstance(value, Deferred) for value in kwargs.values()):
+            kwargs = await run_in_threadpool(_resolved, kwargs)
+        return await endpoint(**kwargs)
+
+    return run
+
+
+#: Set on every endpoint a :class:`Router` registered; ``create_app`` refuses a route without it.
+ROUTED_MARK = "__sonorepro_routed__"
+
+
 class Router(APIRouter):
-    """The router of every resource: a plain ``def`` endpoint (it queries, so it blocks) runs in one worker thread.
+    """The router of every resource. A plain ``def`` endpoint (it queries, so it blocks) runs in one worker thread
+    together with the check of its credential and role (:class:`Deferred`); its session is closed there after it.
+    A :func:`quick_read` runs on the event loop when the database is SQLite.
 
     FastAPI runs a ``def`` endpoint in a worker thread and then hands its answer to another one to check it against
-    the response model. Here the endpoint is wrapped in a coroutine that runs it in a worker thread, so FastAPI
-    checks the answer on the event loop, where checking an instance of the response model is an ``isinstance``
-    test: one hand-off fewer per request. Endpoints build their answer model themselves
-    (``PatientPublic.model_validate(row)``, in their thread), so no lazy load can run on the event loop.
+    the response model. Here the endpoint is wrapped in a coroutine, so FastAPI checks the answer on the event loop,
+    where checking an instance of the response model is an ``isinstance`` test. Endpoints build their answer model
+    themselves (``PatientPublic.model_validate(row)``, in their thread), so no lazy load can run on the event loop.
+    An ``async def`` endpoint has its checks resolved in one worker thread before it runs.
     """
 
     def add_api_route(self, path: str, endpoint: Callable[..., Any], **kwargs: Any) -> None:
-        blocking = inspect.isfunction(endpoint) and not (
-            inspect.iscoroutinefunction(endpoint) or inspect.isgeneratorfunction(endpoint)
-        )
-        super().add_api_route(path, _in_one_thread(endpoint) if blocking else endpoint, **kwargs)
+        if inspect.iscoroutinefunction(endpoint):
+            wrapped = _async_with_checks(endpoint)
+        elif inspect.isfunction(endpoint) and not inspect.isgeneratorfunction(endpoint):
+            wrapped = _blocking_in_one_thread(endpoint)
+        else:
+            raise TypeError(f"{endpoint!r}: a Router takes plain or async functions as endpoints")
+        setattr(wrapped, ROUTED_MARK, True)
+        super().add_api_route(path, wrapped, **kwargs)
 
 
 #: The roles that may watch live telemetry and the live 3D view (patient images): not admins.

@@ -9,6 +9,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from sonorepro.api.deps import refusal_before_validation
 from sonorepro.api.schemas.common import FieldProblem, Problem
 from sonorepro.services import errors
 
@@ -60,6 +61,10 @@ async def _service_error(request: Request, error: Exception) -> JSONResponse:
 
 async def _validation_error(request: Request, error: Exception) -> JSONResponse:
     assert isinstance(error, RequestValidationError)
+    try:
+        await refusal_before_validation(request)  # not signed in or not allowed: say that, not what is malformed
+    except errors.ServiceError as refusal:
+        return await _service_error(request, refusal)
     fields = [
         FieldProblem(field=".".join(str(part) for part in item.get("loc", ())), message=str(item.get("msg", "")))
         for item in error.errors()

@@ -37,6 +37,13 @@ def run(args: argparse.Namespace) -> int:
             site_devices(settings)
         except UnavailableError as error:
             raise SystemExit(f"sonorepro serve: {error}") from error
-    # One process: the robot and its control loop live in it (workers=1 is the only safe value).
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, workers=1, log_level="info")
+    # One process: scans, their telemetry and the live view are coordinated in it (workers=1 is the only safe value).
+    uvicorn.run(
+        create_app(settings),
+        host=args.host,
+        port=args.port,
+        workers=1,
+        log_level="info",
+        access_log=settings.access_log,
+    )
     return 0

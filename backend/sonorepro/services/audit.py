@@ -61,9 +61,14 @@ def record(
 
     ``actor`` None means the system itself (a job, start-up recovery).
     """
-    db.flush()  # take the write lock with the audited change before reading the chain's end (SQLite)
+    db.flush()
+    # Two writers must not read the same end of the chain. PostgreSQL: a lock held to the end of the transaction.
+    # SQLite: its one write lock, which a write statement takes (and holds to the commit) even when it changes no
+    # row; an audited read (an identity shown) has written nothing before this point.
     if db.get_bind().dialect.name == "postgresql":
         db.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": _PG_AUDIT_LOCK})
+    else:
+        db.execute(text("UPDATE audit_entries SET seq = seq WHERE 0 = 1"))
     last = db.execute(select(AuditEntry.seq, AuditEntry.hash).order_by(AuditEntry.seq.desc()).limit(1)).first()
     seq, prev_hash = (1, GENESIS_HASH) if last is None else (last.seq + 1, last.hash)
     entry = AuditEntry(

@@ -23,6 +23,8 @@ from sonorepro.store.migrate import upgrade
 
 #: What rq work horses run (sonorepro.services.worker_entry.perform; a string: that module imports this one).
 RQ_TASK = "sonorepro.services.worker_entry.perform"
+# Connections beyond one per API thread: the embedded job worker, scan and recording supervisors, login.
+BACKGROUND_CONNECTIONS = 4
 
 
 def job_kinds() -> dict[str, JobKind]:
@@ -88,7 +90,9 @@ def build_context(
         memory_kib=settings.password_memory_kib,
         parallelism=settings.password_parallelism,
     )
-    engine = engine or make_engine(settings.resolved_database_url)
+    engine = engine or make_engine(
+        settings.resolved_database_url, connections=settings.api_threads + BACKGROUND_CONNECTIONS
+    )
     if migrate:
         upgrade(engine)
     runtime = job_runtime(settings, engine=engine)

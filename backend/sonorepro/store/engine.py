@@ -22,18 +22,28 @@ def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
     cursor.close()
 
 
-def make_engine(url: str, **kwargs: Any) -> Engine:
+def make_engine(url: str, *, connections: int | None = None, **kwargs: Any) -> Engine:
     """An engine for ``url`` (``postgresql://`` is mapped to the psycopg 3 driver).
 
-    ``kwargs`` go to :func:`sqlalchemy.create_engine` (e.g. ``connect_args`` with a PostgreSQL ``search_path``).
+    ``connections``: the pool keeps that many open (SQLAlchemy's default is 5, and up to 10 more opened and closed
+    again with each use: on SQLite that reopened the file and re-ran its pragmas inside busy requests); a server
+    sizes it to its threads. ``kwargs`` go to :func:`sqlalchemy.create_engine` (e.g. ``connect_args`` with a
+    PostgreSQL ``search_path``).
     """
     url = normalise_database_url(url)
+    if connections is not None and not _in_memory(url):
+        kwargs = {"pool_size": connections, "max_overflow": max(4, connections // 4), **kwargs}
     if url.startswith("sqlite"):
         connect_args = {"check_same_thread": False, **kwargs.pop("connect_args", {})}
         engine = create_engine(url, connect_args=connect_args, **kwargs)
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
     return create_engine(url, pool_pre_ping=True, **kwargs)
+
+
+def _in_memory(url: str) -> bool:
+    # SQLite in memory lives in one connection (SQLAlchemy's single-connection pool takes no size).
+    return url.startswith("sqlite") and (url.endswith(":memory:") or url.rstrip("/") in ("sqlite:", "sqlite+pysqlite:"))
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:

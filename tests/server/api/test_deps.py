@@ -1,25 +1,30 @@
-"""The request dependencies: the SQL an authenticated read costs, that each request hands its connection back, and
-that a revoked credential stops at the very next request (nothing of it is cached)."""
+"""The request dependencies: the SQL an authenticated read costs, where it runs (one thread per request, a quick read
+on SQLite on the event loop), that each request hands its connection back and never waits for one, that refusals
+come before validation errors, and that a revoked credential stops at the very next request (nothing is cached)."""
 
 from __future__ import annotations
 
 import threading
+import uuid
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from pathlib import Path
 
+import anyio.to_thread
 import pytest
-from fastapi import FastAPI
+from fastapi import APIRouter, FastAPI
 from fastapi.testclient import TestClient
 from sqlalchemy import Engine, event
 
-from sonorepro.api.app import create_app
-from sonorepro.api.deps import PageDep, PageParams, Router
+from sonorepro.api.app import check_routes, create_app
+from sonorepro.api.deps import PageDep, PageParams, Reader, Router
 from sonorepro.api.schemas.common import Message
-from sonorepro.services import auth, models, patients, users
-from sonorepro.services.context import ServerContext
+from sonorepro.services import audit, auth, models, patients, users
+from sonorepro.services.context import BACKGROUND_CONNECTIONS, ServerContext, build_context
 from sonorepro.store.models import TokenKind
 
-from ..conftest import PASSWORD, approved_demonstrations
+from ..conftest import PASSWORD, approved_demonstrations, make_settings
 
 
 @pytest.fixture
@@ -31,6 +36,21 @@ def app_client(context: ServerContext) -> Iterator[tuple[TestClient, dict[str, s
         token = auth.issue_token(db, context.signing_key, user, kind=TokenKind.API).token
     with TestClient(create_app(context.settings, context=context)) as client:
         yield client, {"Authorization": f"Bearer {token}"}
+
+
+@contextmanager
+def statement_threads(engine: Engine) -> Iterator[list[tuple[str, int]]]:
+    """Each SQL statement run on ``engine`` inside the block with the thread that ran it."""
+    seen: list[tuple[str, int]] = []
+
+    def note(_conn: object, _cursor: object, statement: str, *_args: object) -> None:
+        seen.append((statement, threading.get_ident()))
+
+    event.listen(engine, "before_cursor_execute", note)
+    try:
+        yield seen
+    finally:
+        event.remove(engine, "before_cursor_execute", note)
 
 
 @contextmanager
@@ -137,3 +157,98 @@ def test_a_router_runs_plain_endpoints_in_a_worker_thread_with_their_dependencie
     assert len(ran_in) == 1
     assert ran_in[0] != loop_thread
     assert echo(1, PageParams(offset=0, limit=1)).message == "1 0 1"  # the function itself stays plain
+
+
+def _loop_thread(client: TestClient) -> int:
+    return client.portal.call(threading.get_ident)  # type: ignore[union-attr]
+
+
+def test_a_request_checks_its_credential_in_the_thread_its_endpoint_runs_in(
+    context: ServerContext, app_client: tuple[TestClient, dict[str, str]]
+) -> None:
+    client, headers = app_client
+    loop = _loop_thread(client)
+    with statement_threads(context.engine) as write:
+        created = client.post("/api/v1/patients", json={"code": "THREAD-1"}, headers=headers)
+    assert created.status_code == 201, created.text
+    assert len({thread for _, thread in write}) == 1  # the token, the insert and its audit: one hand-off
+    assert write[0][1] != loop
+    with statement_threads(context.engine) as read:
+        answer = client.get(f"/api/v1/patients/{created.json()['id']}", headers=headers)
+    assert answer.status_code == 200, answer.text
+    assert len(read) == 2
+    assert read[0][1] == read[1][1]
+    # A quick read stays on the event loop on SQLite (in this process); against PostgreSQL it takes a thread.
+    assert (read[0][1] == loop) is (context.engine.dialect.name == "sqlite")
+
+
+def test_refusals_come_before_validation_errors(
+    context: ServerContext, app_client: tuple[TestClient, dict[str, str]]
+) -> None:
+    client, clinician = app_client
+    with context.sessions() as db:
+        sonographer = users.create_user(db, None, "sono", PASSWORD, "sonographer")
+        token = auth.issue_token(db, context.signing_key, sonographer, kind=TokenKind.API).token
+    patient = client.post("/api/v1/patients", json={"code": "ORDER-1"}, headers=clinician).json()["id"]
+    scans = f"/api/v1/patients/{patient}/scans"
+    malformed = {"model_id": "not a uuid"}
+    assert client.post(scans, json=malformed).status_code == 401
+    assert client.post(scans, json=malformed, headers={"Authorization": "Bearer srp_forged"}).status_code == 401
+    refused = client.post(scans, json=malformed, headers={"Authorization": f"Bearer {token}"})
+    assert refused.status_code == 403
+    assert "clinician" in refused.json()["detail"]
+    invalid = client.post(scans, json=malformed, headers=clinician)
+    assert invalid.status_code == 422
+    assert any(problem["field"] == "body.model_id" for problem in invalid.json()["errors"]), invalid.json()
+    assert client.get("/api/v1/patients/not-a-uuid", headers={"Authorization": f"Bearer {token}x"}).status_code == 401
+
+
+def test_requests_beyond_the_threads_queue_without_waiting_for_a_connection(tmp_path: Path, database_url: str) -> None:
+    """With two API threads, 24 concurrent writes and audited reads all answer; none waits in the pool (it has a
+    connection for every thread; before, a request held its connection while it queued for a second thread), every
+    connection is back afterwards, and the audit chain has no fork (two audited reads on SQLite took one seq)."""
+    settings = make_settings(tmp_path / "data", database_url, api_threads=2)
+    context = build_context(settings, run_embedded_worker=False)
+    try:
+        assert context.engine.pool.size() == 2 + BACKGROUND_CONNECTIONS  # type: ignore[attr-defined]
+        with context.sessions() as db:
+            user = users.create_user(db, None, "busy", PASSWORD, "clinician")
+            headers = {
+                "Authorization": f"Bearer {auth.issue_token(db, context.signing_key, user, kind=TokenKind.API).token}"
+            }
+            patient = patients.create_patient(db, user, "BUSY-1")
+        with TestClient(create_app(settings, context=context)) as client:
+            assert client.portal.call(lambda: anyio.to_thread.current_default_thread_limiter().total_tokens) == 2  # type: ignore[union-attr]
+
+            def one(k: int) -> int:
+                if k % 2:  # a write (and its audit) in a worker thread
+                    return client.post("/api/v1/patients", json={"code": f"BUSY-{k + 10}"}, headers=headers).status_code
+                return client.get(f"/api/v1/patients/{patient.id}/identity", headers=headers).status_code
+
+            with ThreadPoolExecutor(24) as pool:
+                statuses = list(pool.map(one, range(24)))
+        assert statuses == [200 if k % 2 == 0 else 201 for k in range(24)]
+        assert context.engine.pool.checkedout() == 0  # type: ignore[attr-defined]
+        with context.sessions() as db:  # concurrent audited writes and reads, one unbroken chain
+            chain = audit.verify_chain(db)
+        assert chain.ok, chain
+        assert chain.checked >= 1 + 24 + 1  # the user, every request, the first patient
+    finally:
+        context.stop()
+
+
+def test_the_app_refuses_a_route_that_does_not_check_credentials() -> None:
+    plain = APIRouter()
+
+    @plain.get("/unchecked/{item}")
+    def unchecked(item: uuid.UUID, user: Reader) -> dict[str, str]:  # would receive an unresolved credential
+        return {"user": str(user.id)}
+
+    app = FastAPI()
+    app.include_router(plain)
+    with pytest.raises(TypeError, match="/unchecked/"):
+        check_routes(app)
+    checked = FastAPI()
+    checked.include_router(Router())
+    check_routes(checked)  # nothing to refuse
+    check_routes(create_app(make_settings(Path("unused"), "sqlite://")))  # the server's own routes all check

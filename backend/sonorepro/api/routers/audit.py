@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from sonorepro.api.deps import Admin, PageDep, Router, SessionDep
+from sonorepro.api.deps import Admin, PageDep, Router, SessionDep, quick_read
 from sonorepro.api.schemas.audit import AuditEntriesPublic, AuditEntryPublic, AuditVerificationPublic
 from sonorepro.services import audit
 
@@ -8,6 +8,7 @@ router = Router(prefix="/audit", tags=["audit"])
 
 
 @router.get("", response_model=AuditEntriesPublic)
+@quick_read
 def list_audit(admin: Admin, db: SessionDep, page: PageDep) -> AuditEntriesPublic:
     """The audit trail, newest first."""
     rows, count = audit.list_entries(db, offset=page.offset, limit=page.limit)

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import Depends, Request, Response
 from fastapi.security import OAuth2PasswordRequestForm
 
-from sonorepro.api.deps import SESSION_COOKIE, ContextDep, CurrentUser, PrincipalDep, Router, SessionDep
+from sonorepro.api.deps import SESSION_COOKIE, ContextDep, CurrentUser, PrincipalDep, Router, SessionDep, quick_read
 from sonorepro.api.schemas.auth import (
     ApiTokenCreate,
     ApiTokenCreated,
@@ -78,11 +78,13 @@ def logout(principal: PrincipalDep, response: Response, db: SessionDep) -> Respo
 
 
 @router.get("/me", response_model=UserPublic)
+@quick_read
 def me(user: CurrentUser) -> UserPublic:
     return UserPublic.model_validate(user)
 
 
 @router.get("/tokens", response_model=ApiTokensPublic)
+@quick_read
 def list_tokens(user: CurrentUser, db: SessionDep) -> ApiTokensPublic:
     """Your API tokens (hashes are never shown)."""
     tokens = auth.list_tokens(db, user)

@@ -6,7 +6,7 @@ from typing import Annotated
 from fastapi import File, Form, Query, UploadFile
 from fastapi.responses import FileResponse
 
-from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, Router, SessionDep
+from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, Router, SessionDep, quick_read
 from sonorepro.api.schemas.demonstrations import (
     DemonstrationApproval,
     DemonstrationPublic,
@@ -45,6 +45,7 @@ def upload_demonstration(
 
 
 @router.get("/patients/{patient_id}/demonstrations", response_model=DemonstrationsPublic)
+@quick_read
 def list_demonstrations(
     patient_id: uuid.UUID,
     user: Reader,
@@ -59,6 +60,7 @@ def list_demonstrations(
 
 
 @router.get("/demonstrations/{demonstration_id}", response_model=DemonstrationPublic)
+@quick_read
 def get_demonstration(demonstration_id: uuid.UUID, user: Reader, db: SessionDep) -> DemonstrationPublic:
     return DemonstrationPublic.model_validate(demonstrations.get_demonstration(db, demonstration_id))
 

@@ -14,14 +14,14 @@ import contextlib
 from typing import Any
 
 import httpx
-from fastapi import APIRouter, Request, Response, WebSocket, WebSocketDisconnect
+from fastapi import Request, Response, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from sonorepro.api.deps import ClinicalUser, websocket_watcher
+from sonorepro.api.deps import ClinicalUser, Router, websocket_watcher
 from sonorepro.services.context import ServerContext
 from sonorepro.services.errors import UnavailableError
 
-router = APIRouter(prefix="/live", tags=["live"])
+router = Router(prefix="/live", tags=["live"])
 POLICY_VIOLATION = 1008
 TRY_AGAIN_LATER = 1013
 #: viser's client speaks one versioned subprotocol, e.g. "viser-v1.1.1".

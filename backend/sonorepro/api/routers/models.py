@@ -5,7 +5,7 @@ from typing import Annotated
 
 from fastapi import Query
 
-from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, Router, SessionDep
+from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, Router, SessionDep, quick_read
 from sonorepro.api.schemas.models import ModelCreate, ModelProfile, ModelPublic, ModelsPublic
 from sonorepro.services import models, profile
 
@@ -33,12 +33,14 @@ def train_model(
 
 
 @router.get("/patients/{patient_id}/models", response_model=ModelsPublic)
+@quick_read
 def list_models(patient_id: uuid.UUID, user: Reader, db: SessionDep, page: PageDep) -> ModelsPublic:
     rows, count = models.list_models(db, patient_id, offset=page.offset, limit=page.limit)
     return ModelsPublic(data=[ModelPublic.model_validate(m) for m in rows], count=count)
 
 
 @router.get("/models/{model_id}", response_model=ModelPublic)
+@quick_read
 def get_model(model_id: uuid.UUID, user: Reader, db: SessionDep) -> ModelPublic:
     return ModelPublic.model_validate(models.get_model(db, model_id))
 

@@ -4,7 +4,7 @@ import uuid
 
 from fastapi import Query
 
-from sonorepro.api.deps import ClinicalUser, PageDep, Reader, Router, SessionDep
+from sonorepro.api.deps import ClinicalUser, PageDep, Reader, Router, SessionDep, quick_read
 from sonorepro.api.schemas.patients import (
     ExamSessionCreate,
     ExamSessionPublic,
@@ -28,6 +28,7 @@ def create_patient(body: PatientCreate, user: ClinicalUser, db: SessionDep) -> P
 
 
 @router.get("", response_model=PatientsPublic)
+@quick_read
 def list_patients(
     user: Reader, db: SessionDep, page: PageDep, code: str | None = Query(default=None, max_length=64)
 ) -> PatientsPublic:
@@ -36,6 +37,7 @@ def list_patients(
 
 
 @router.get("/{patient_id}", response_model=PatientPublic)
+@quick_read
 def get_patient(patient_id: uuid.UUID, user: Reader, db: SessionDep) -> PatientPublic:
     return PatientPublic.model_validate(patients.get_patient(db, patient_id))
 
@@ -62,6 +64,7 @@ def open_session(
 
 
 @router.get("/{patient_id}/sessions", response_model=ExamSessionsPublic)
+@quick_read
 def list_sessions(patient_id: uuid.UUID, user: Reader, db: SessionDep, page: PageDep) -> ExamSessionsPublic:
     rows, count = sessions.list_sessions(db, patient_id, offset=page.offset, limit=page.limit)
     return ExamSessionsPublic(data=[ExamSessionPublic.model_validate(s) for s in rows], count=count)

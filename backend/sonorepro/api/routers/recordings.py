@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import uuid
 
-from fastapi import APIRouter, Request
+from fastapi import Request
 
-from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, SessionDep
+from sonorepro.api.deps import ClinicalUser, ContextDep, PageDep, Reader, Router, SessionDep, quick_read
 from sonorepro.api.schemas.demonstrations import DemonstrationPublic
 from sonorepro.api.schemas.recordings import RecordingCreate, RecordingDiscard, RecordingPublic, RecordingsPublic
 from sonorepro.services import recordings
 
-router = APIRouter(tags=["recordings"])
+router = Router(tags=["recordings"])
 
 
 @router.post("/patients/{patient_id}/recordings", response_model=RecordingPublic, status_code=201)
@@ -32,12 +32,14 @@ def start_recording(
 
 
 @router.get("/patients/{patient_id}/recordings", response_model=RecordingsPublic)
+@quick_read
 def list_recordings(patient_id: uuid.UUID, user: Reader, db: SessionDep, page: PageDep) -> RecordingsPublic:
     rows, count = recordings.list_recordings(db, patient_id, offset=page.offset, limit=page.limit)
     return RecordingsPublic(data=[RecordingPublic.model_validate(r) for r in rows], count=count)
 
 
 @router.get("/recordings/{recording_id}", response_model=RecordingPublic)
+@quick_read
 def get_recording(recording_id: uuid.UUID, user: Reader, db: SessionDep) -> RecordingPublic:
     return RecordingPublic.model_validate(recordings.get_recording(db, recording_id))
 

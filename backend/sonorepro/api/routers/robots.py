@@ -3,19 +3,20 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query
+from fastapi import Path, Query
 
-from sonorepro.api.deps import Clinician, ContextDep, Reader, SessionDep
+from sonorepro.api.deps import Clinician, ContextDep, Reader, Router, SessionDep, quick_read
 from sonorepro.api.schemas.robots import RobotPosePublic, RobotPublic, RobotsPublic, ScanPathPublic
 from sonorepro.services import robots
 
-router = APIRouter(tags=["robots"])
+router = Router(tags=["robots"])
 
 RobotName = Annotated[str, Path(max_length=64, description="Robot name: sim, or ur5e with real hardware.")]
 SimPatient = Annotated[str, Query(max_length=32, description="Simulated patient preset (robot sim only).")]
 
 
 @router.get("/robots", response_model=RobotsPublic)
+@quick_read
 def list_robots(user: Reader, context: ContextDep) -> RobotsPublic:
     """The robots this server drives and what holds each."""
     held = context.scans.robots_held

@@ -3,13 +3,13 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Response
+from fastapi import Query, Response
 
-from sonorepro.api.deps import ClinicalUser, Clinician, ContextDep, PageDep, Reader, SessionDep
+from sonorepro.api.deps import ClinicalUser, Clinician, ContextDep, PageDep, Reader, Router, SessionDep, quick_read
 from sonorepro.api.schemas.scans import ScanAbort, ScanCreate, ScanPublic, ScansPublic, ScanStrip, ScanTrace
 from sonorepro.services import dicom, scans, traces
 
-router = APIRouter(tags=["scans"])
+router = Router(tags=["scans"])
 
 
 @router.post("/patients/{patient_id}/scans", response_model=ScanPublic, status_code=202)
@@ -34,12 +34,14 @@ def start_scan(
 
 
 @router.get("/patients/{patient_id}/scans", response_model=ScansPublic)
+@quick_read
 def list_scans(patient_id: uuid.UUID, user: Reader, db: SessionDep, page: PageDep) -> ScansPublic:
     rows, count = scans.list_scans(db, patient_id, offset=page.offset, limit=page.limit)
     return ScansPublic(data=[ScanPublic.model_validate(s) for s in rows], count=count)
 
 
 @router.get("/scans/{scan_id}", response_model=ScanPublic)
+@quick_read
 def get_scan(scan_id: uuid.UUID, user: Reader, db: SessionDep) -> ScanPublic:
     return ScanPublic.model_validate(scans.get_scan(db, scan_id))
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import uuid
 
-from sonorepro.api.deps import Admin, PageDep, Router, SessionDep
+from sonorepro.api.deps import Admin, PageDep, Router, SessionDep, quick_read
 from sonorepro.api.schemas.users import UserCreate, UserPublic, UsersPublic, UserUpdate
 from sonorepro.services import users
 
@@ -10,6 +10,7 @@ router = Router(prefix="/users", tags=["users"])
 
 
 @router.get("", response_model=UsersPublic)
+@quick_read
 def list_users(admin: Admin, db: SessionDep, page: PageDep) -> UsersPublic:
     rows, count = users.list_users(db, offset=page.offset, limit=page.limit)
     return UsersPublic(data=[UserPublic.model_validate(u) for u in rows], count=count)
@@ -21,6 +22,7 @@ def create_user(body: UserCreate, admin: Admin, db: SessionDep) -> UserPublic:
 
 
 @router.get("/{user_id}", response_model=UserPublic)
+@quick_read
 def get_user(user_id: uuid.UUID, admin: Admin, db: SessionDep) -> UserPublic:
     return UserPublic.model_validate(users.get_user(db, user_id))
 
