@@ -428,21 +428,28 @@ def abort_latency(folder: Path, trials: int) -> None:
             time.sleep(0.2)
         if status != ModelStatus.READY.value:
             raise SystemExit(f"training for the abort benchmark ended {status}")
+
         # The loop streams every motion through its ticks (no blocking moveL): an abort is seen within a tick
         # whether it comes during the approach (the move to the start point) or while scanning.
-        for phase, ready in (("approach", lambda s: True), ("scan", lambda s: s.progress > 0.05)):
+        # "approach": the loop ticks (its first state sample reached the server), so the arm is moving to the start;
+        # on a slow machine the scan process takes a few hundred ms to get there, and an abort sent before is acted
+        # on at the first tick (the arm never moves), which is start-up time, not abort latency.
+        def ticking(scan: Scan) -> bool:
+            hub = context.scans.hub(scan.id)
+            return hub is not None and hub.stats.states_offered > 0
+
+        for phase, ready in (("approach", ticking), ("scan", lambda s: s.progress > 0.05)):
             latencies = []
             for _ in range(trials):
                 with context.sessions() as db:
                     scan = context.scans.start(db, user, patient.id, model.id, "sim")
-                time.sleep(0.5)  # the scan process has started and the arm is moving to the start
                 wait_until = time.monotonic() + 120
                 while time.monotonic() < wait_until:
                     with context.sessions() as db:
                         row = db.get(Scan, scan.id)
-                        if row is None or row.status != "running" or ready(row):
+                        if row is None or row.status not in ("scheduled", "running") or ready(row):
                             break
-                    time.sleep(0.05)
+                    time.sleep(0.01)
                 with context.sessions() as db:
                     pressed_ns = time.monotonic_ns()
                     context.scans.abort(db, user, scan.id)
