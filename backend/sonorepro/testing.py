@@ -2,9 +2,9 @@
 
 ``FAST_HASH`` lowers argon2id to its cheapest cost so tests and benchmarks hash quickly on a shared machine (they
 measure the same code, not the hashing). ``launch_chromium`` starts Debian's chromium headless with the flags this
-workplace requires; no browser is ever downloaded. ``scan_until_aborted`` and ``scan_that_dies`` stand in for the
-control loop in a scan process (``sonorepro.services.scan_process``): a scan process imports its target by name,
-so it must live in an installed module, not in a test file.
+workplace requires; no browser is ever downloaded. ``scan_until_aborted``, ``scan_that_dies`` and
+``scan_that_dies_recording`` stand in for the control loop in a scan process (``sonorepro.services.scan_process``):
+a scan process imports its target by name, so it must live in an installed module, not in a test file.
 """
 
 from __future__ import annotations
@@ -56,4 +56,20 @@ def scan_until_aborted(request: ScanRequest) -> ScanOutcome:
 
 def scan_that_dies(request: ScanRequest) -> ScanOutcome:
     """Ends its process at once with exit code 3, as a crash would."""
+    os._exit(3)
+
+
+#: Contact-force samples :func:`scan_that_dies_recording` writes before it dies.
+SAMPLES_BEFORE_DEATH = 250
+
+
+def scan_that_dies_recording(request: ScanRequest) -> ScanOutcome:
+    """Records :data:`SAMPLES_BEFORE_DEATH` force samples (2 ms apart) to the scan's recording, waits until they are
+    on disk, then ends its process with exit code 3 with the recording still open, as a crash mid-scan would."""
+    from sonorepro.recording import RecordingWriter
+
+    writer = RecordingWriter(request.recording_path, {"kind": "scan", "patient": request.patient_code})
+    for k in range(SAMPLES_BEFORE_DEATH):
+        writer.write_wrench(1_000_000_000 + k * 2_000_000, [0.0, 0.0, -5.0], [0.0, 0.0, 0.0], "sensor")
+    writer.flush()
     os._exit(3)

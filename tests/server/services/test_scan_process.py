@@ -1,6 +1,7 @@
 """Scans run their control loop in a process of their own: the abort and the telemetry cross the boundary, a scan
-process never waits for the server, and one that dies fails its scan with the reason. (A scan process whose
-server is killed aborts and retracts: ``tests/server/api/test_durability.py``.)"""
+process never waits for the server, and one that dies fails its scan with the reason and the recording it left
+open, recovered. (A scan process whose server is killed aborts and retracts: ``tests/server/api/test_durability.py``.)
+"""
 
 from __future__ import annotations
 
@@ -10,15 +11,19 @@ import os
 import threading
 import time
 import uuid
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
+from sonorepro.recording import read_recording
 from sonorepro.services.scan_process import LOCK_NAME, ProcessExecutor, _PipeHub, wait_until_released
 from sonorepro.services.scans import ScanManager, ScanOptions, ScanOutcome, ScanRequest
 from sonorepro.services.telemetry import TelemetryHub
 from sonorepro.settings import Settings
-from sonorepro.testing import scan_that_dies, scan_until_aborted
+from sonorepro.testing import SAMPLES_BEFORE_DEATH, scan_that_dies, scan_that_dies_recording, scan_until_aborted
+
+from ..conftest import make_settings, start_server
 
 
 def _request(folder: Path, hub: TelemetryHub, abort: threading.Event) -> ScanRequest:
@@ -84,6 +89,34 @@ def test_a_scan_process_that_dies_fails_its_scan_with_the_exit_code(tmp_path: Pa
     outcome = ProcessExecutor(scan_that_dies)(_request(tmp_path, TelemetryHub(), threading.Event()))
     assert outcome.status == "failed"
     assert outcome.error == "the scan process ended without a result (exit code 3)"
+
+
+def test_a_scan_process_that_dies_mid_scan_has_its_recording_recovered_and_kept(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path / "data", f"sqlite:///{tmp_path / 'clinic.db'}")
+    executor = ProcessExecutor(scan_that_dies_recording)
+    with contextmanager(start_server)(settings, scan_executor=executor) as server:
+        patient = server.new_patient()
+        server.upload_approved(patient, 3)
+        _, model = server.train(patient)
+        started = server.client.post(
+            f"/api/v1/patients/{patient}/scans",
+            json={"model_id": model["id"], "robot": "sim"},
+            headers=server.auth("clinician"),
+        )
+        assert started.status_code == 202, started.text
+        scan = server.poll(
+            f"/api/v1/scans/{started.json()['id']}", lambda s: s["status"] not in ("scheduled", "running")
+        )
+        assert scan["status"] == "failed"
+        assert scan["error"] == "the scan process ended without a result (exit code 3)"
+        # Left open by the dead process (no summary, its marker beside it): recovered before it was stored, so the
+        # stored file reads as a finished recording with every sample that reached the disk.
+        recording = read_recording(server.context.blobs.path(scan["recording_sha256"]))
+        assert len(recording.wrench) == SAMPLES_BEFORE_DEATH
+        assert recording.metadata["kind"] == "scan"
+        robots = server.client.get("/api/v1/robots", headers=server.auth("clinician")).json()["data"]
+        assert next(r for r in robots if r["name"] == "sim")["busy_with"] is None
+    assert not (settings.data_dir / "recordings" / scan["id"]).exists()  # the scan's work folder is cleared
 
 
 def test_the_scan_process_never_waits_for_a_server_that_does_not_read() -> None:
