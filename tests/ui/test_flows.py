@@ -236,7 +236,9 @@ def test_clinician_reviews_watches_aborts_completes_and_reads_report(
         assert page.locator("#live-frame").get_attribute("src") == "/api/v1/live/"
     live = page.context.new_page()
     live.goto(f"http://127.0.0.1:{server.live.port}/")  # the 3D scene itself, as the proxy serves it
-    live.wait_for_selector("canvas")
+    # viser's client compiles its WebAssembly and lays out its canvas in software WebGL on the same 2 cores as the
+    # scan and the other page: with the whole suite running that once took over 30 s.
+    live.wait_for_selector("canvas", timeout=120_000)
     live.wait_for_timeout(6000)  # let software WebGL load and fade in the meshes before the screenshot
     w.shot("08-live-3d", live)
     live.close()
