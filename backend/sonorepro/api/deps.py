@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+from abc import ABC, abstractmethod
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Annotated, Any, Generic, TypeVar
@@ -74,12 +75,18 @@ SessionDep = Annotated[Session, Depends(get_db)]
 T = TypeVar("T")
 
 
-class Deferred(Generic[T]):
+class Deferred(ABC, Generic[T]):
     """A dependency's value that needs a query: :class:`Router` resolves it in the endpoint's worker thread, so the
     endpoint receives what :meth:`resolve` returns."""
 
+    @property
+    @abstractmethod
+    def session(self) -> Session:
+        """The request's session, which :meth:`resolve` queries."""
+
+    @abstractmethod
     def resolve(self) -> T:
-        raise NotImplementedError
+        """The value, queried from :attr:`session`."""
 
 
 @dataclass(frozen=True)
@@ -106,7 +113,6 @@ class PresentedCredential(Deferred[Principal]):
 
     @property
     def session(self) -> Session:
-        """The request's session, which the check queries."""
         return self._db
 
     def resolve(self) -> Principal:
@@ -228,10 +234,24 @@ def _resolved(kwargs: dict[str, Any]) -> dict[str, Any]:
     return {name: value.resolve() if isinstance(value, Deferred) else value for name, value in kwargs.items()}
 
 
-def _close_sessions(kwargs: dict[str, Any]) -> None:
+def _sessions(kwargs: dict[str, Any]) -> list[Session]:
+    """The sessions an endpoint's arguments use: its own and its deferred checks' (the same one, normally)."""
+    found: list[Session] = []
     for value in kwargs.values():
-        if isinstance(value, Session):
-            value.close()
+        session = value.session if isinstance(value, Deferred) else value
+        if isinstance(session, Session) and all(session is not seen for seen in found):
+            found.append(session)
+    return found
+
+
+def _resolved_and_released(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The arguments with their checks resolved, for an ``async def`` endpoint (which must not query): the
+    connection the checks used goes back from this thread."""
+    try:
+        return _resolved(kwargs)
+    finally:
+        for session in _sessions(kwargs):
+            session.close()
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -252,11 +272,7 @@ def quick_read(endpoint: F) -> F:
 
 
 def _database_is_in_process(kwargs: dict[str, Any]) -> bool:
-    for value in kwargs.values():
-        session = value if isinstance(value, Session) else getattr(value, "session", None)
-        if isinstance(session, Session):
-            return session.get_bind().dialect.name == "sqlite"
-    return True  # touches no database
+    return all(session.get_bind().dialect.name == "sqlite" for session in _sessions(kwargs))  # none: no database
 
 
 def _blocking_in_one_thread(endpoint: Callable[..., Any]) -> Callable[..., Any]:
@@ -266,7 +282,8 @@ def _blocking_in_one_thread(endpoint: Callable[..., Any]) -> Callable[..., Any]:
         try:
             return endpoint(**_resolved(kwargs))
         finally:
-            _close_sessions(kwargs)  # its answer is built: the pooled connection goes back from this thread
+            for session in _sessions(kwargs):  # its answer is built: the pooled connection goes back from here
+                session.close()
 
     @functools.wraps(endpoint)  # FastAPI reads the parameters (the dependencies) through __wrapped__
     async def run(**kwargs: Any) -> Any:
@@ -281,7 +298,7 @@ def _async_with_checks(endpoint: Callable[..., Any]) -> Callable[..., Any]:
     @functools.wraps(endpoint)
     async def run(**kwargs: Any) -> Any:
         if any(isinstance(value, Deferred) for value in kwargs.values()):
-            kwargs = await run_in_threadpool(_resolved, kwargs)
+            kwargs = await run_in_threadpool(_resolved_and_released, kwargs)
         return await endpoint(**kwargs)
 
     return run

@@ -247,7 +247,7 @@ def _run_in_this_process(target: ScanExecutor, request: ScanRequest, commands: C
             outcome = target(dataclasses.replace(request, abort=abort, hub=cast(TelemetryHub, hub)))
         except Exception as error:  # reported as the scan's failure; the loop stopped the robot itself
             log.exception("scan %s failed", request.scan_id)
-            outcome = ScanOutcome(status="failed", error=f"{type(error).__name__}: {error}")
+            outcome = ScanOutcome.failure(error)
         hub.finish(outcome)
 
 

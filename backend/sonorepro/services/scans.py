@@ -103,6 +103,11 @@ class ScanOutcome:
     safety_events: list[dict[str, Any]] = field(default_factory=list)
     error: str | None = None
 
+    @classmethod
+    def failure(cls, error: Exception) -> ScanOutcome:
+        """A scan that failed with ``error`` (the loop stops the robot itself before it raises)."""
+        return cls(status=ScanStatus.FAILED.value, error=f"{type(error).__name__}: {error}")
+
 
 ScanExecutor = Callable[[ScanRequest], ScanOutcome]
 
@@ -316,7 +321,7 @@ class ScanManager:
             outcome = self.executor(request)
         except Exception as error:  # the scan ends failed with the reason; the robot side already stopped
             log.exception("scan %s failed", request.scan_id)
-            outcome = ScanOutcome(status=ScanStatus.FAILED.value, error=f"{type(error).__name__}: {error}")
+            outcome = ScanOutcome.failure(error)
         try:
             self._finish(request, outcome, validation)
         finally:

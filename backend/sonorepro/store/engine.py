@@ -6,7 +6,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 from sonorepro.settings import normalise_database_url
@@ -43,7 +43,8 @@ def make_engine(url: str, *, connections: int | None = None, **kwargs: Any) -> E
 
 def _in_memory(url: str) -> bool:
     # SQLite in memory lives in one connection (SQLAlchemy's single-connection pool takes no size).
-    return url.startswith("sqlite") and (url.endswith(":memory:") or url.rstrip("/") in ("sqlite:", "sqlite+pysqlite:"))
+    parsed = make_url(url)
+    return parsed.get_backend_name() == "sqlite" and parsed.database in (None, "", ":memory:")
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
