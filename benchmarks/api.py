@@ -18,9 +18,10 @@ The reads are measured two ways, each endpoint on its own:
 Last, the same closed loop against a FastAPI app whose endpoint does nothing (``_floor_app.py``): what this
 machine allows any FastAPI server at that concurrency, so the gap above it is the server's own work.
 
-The load generator runs in this process on asyncio with one keep-alive HTTP/1.1 connection per client and a
-minimal client (``Connection`` below): httpx's async client costs about 0.9 ms of CPU per request on the 2-core
-machine, as much as the server's cheapest read, so it would measure itself. Client and server still share the
+The load generator runs in this process on asyncio with one keep-alive HTTP/1.1 connection and one token per
+client (each browser has a session of its own) and a minimal client (``Connection`` below): httpx's async client
+costs about 0.9 ms of CPU per request on the 2-core machine, as much as the server's cheapest read, so it would
+measure itself. Client and server still share the
 machine's cores: each run prints the client's CPU use and the server's CPU per request.
 
     .venv/bin/python benchmarks/api.py [--clients 50] [--requests 20] [--rates 1,2] [--seconds 8] [--server-path DIR]
@@ -278,17 +279,17 @@ def _label(path: str) -> str:
 
 
 async def read_latency(
-    base: str, token: str, server_pid: int, reads: dict[str, object], args: argparse.Namespace
+    base: str, tokens: list[str], server_pid: int, reads: dict[str, object], args: argparse.Namespace
 ) -> None:
     """Print each read's service time (one client), then its closed- and open-loop latency at ``args.clients``.
 
     ``reads`` maps each path (under ``base``) to its answer as httpx read it: the minimal client must read the same.
+    Each client sends a token of its own (``tokens``, one per client), as each browser has its own session.
     """
     url = httpx.URL(base)
     host, port, prefix = url.host, url.port or 80, url.path.rstrip("/")
-    headers = {"Authorization": f"Bearer {token}"}
     paths = list(reads)
-    first = await Connection.open(host, port, headers)
+    first = await Connection.open(host, port, {"Authorization": f"Bearer {tokens[0]}"})
     print("service time: 1 client back to back, n=200")
     for path, expected in reads.items():
         status, body = await first.get(prefix + path)
@@ -300,7 +301,7 @@ async def read_latency(
         print(f"  {_label(path)}  p50 {run.p50_ms:6.1f} ms  p95 {run.p95_ms:6.1f} ms  ({run.costs()})")
     await first.close()
 
-    connections = [await Connection.open(host, port, headers) for _ in range(args.clients)]
+    connections = [await Connection.open(host, port, {"Authorization": f"Bearer {token}"}) for token in tokens]
     try:
         print(
             f"(a) closed loop: {args.clients} clients back to back, {args.requests} requests each (saturation: the "
@@ -402,6 +403,7 @@ def abort_latency(folder: Path, trials: int) -> None:
     monotonic clock, which every process of the machine shares."""
     from sonorepro.services import demonstrations, models, patients, users
     from sonorepro.services.context import build_context
+    from sonorepro.services.errors import ConflictError
     from sonorepro.settings import Settings
     from sonorepro.store.models import ModelStatus, Scan, TrainedModel
 
@@ -450,10 +452,15 @@ def abort_latency(folder: Path, trials: int) -> None:
                         if row is None or row.status not in ("scheduled", "running") or ready(row):
                             break
                     time.sleep(0.01)
-                with context.sessions() as db:
-                    pressed_ns = time.monotonic_ns()
-                    context.scans.abort(db, user, scan.id)
-                context.scans.wait(scan.id, 60)
+                try:
+                    with context.sessions() as db:
+                        pressed_ns = time.monotonic_ns()
+                        context.scans.abort(db, user, scan.id)
+                except ConflictError as ended:  # it stopped first: on a slow machine a safety event can end it
+                    print(f"  not counted: {ended}")
+                    continue
+                finally:
+                    context.scans.wait(scan.id, 60)
                 with context.sessions() as db:
                     ended = db.get(Scan, scan.id)
                     events = [] if ended is None else list(ended.safety_events or [])
@@ -506,8 +513,11 @@ def main() -> None:
         server, base = start_server(folder / "server", args.server_path)
         try:
             with httpx.Client(base_url=base, timeout=60) as client:
-                token = client.post("/auth/token", data={"username": "bench", "password": PASSWORD}).json()
-                client.headers["Authorization"] = f"Bearer {token['access_token']}"
+                tokens = [
+                    client.post("/auth/token", data={"username": "bench", "password": PASSWORD}).json()["access_token"]
+                    for _ in range(args.clients)
+                ]
+                client.headers["Authorization"] = f"Bearer {tokens[0]}"
                 for i in range(30):
                     client.post("/patients", json={"code": f"BENCH-{i:03d}", "bmi": 25.0}).raise_for_status()
                 patient = client.get("/patients?limit=1").json()["data"][0]["id"]
@@ -524,7 +534,7 @@ def main() -> None:
                 f"reads: sonorepro serve (1 process, SQLite) and this load generator share {os.cpu_count()} cores "
                 f"with whatever else runs ({_machine()}); 30 patients, the one read has {len(demo_ids)} demonstrations"
             )
-            asyncio.run(read_latency(base, token["access_token"], server.pid, reads, args))
+            asyncio.run(read_latency(base, tokens, server.pid, reads, args))
             print(f"after the reads: {_machine()} (other work on the machine lengthens the tails)")
             asyncio.run(framework_floor(args))
         finally:

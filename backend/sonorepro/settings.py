@@ -67,6 +67,11 @@ class Settings(BaseSettings):
     # Every write is in the audit trail with its user; a line per request (address, path, status) is what a reverse
     # proxy in front logs anyway, and formatting it cost about a quarter of a cheap read's time on the 2-core server.
     access_log: bool = Field(default=False, description="Log one line per HTTP request (uvicorn's access log).")
+    # Reads reuse a credential check this recent (writes always check against the database); any change to a user or
+    # token through this server empties it at once, so this bounds only changes made by another process.
+    credential_cache_s: float = Field(
+        default=10.0, ge=0, le=60, description="How long a read may reuse a credential check (0: never)."
+    )
     max_upload_bytes: int = Field(default=256 * 1024 * 1024, gt=0, description="Largest demonstration upload.")
     session_ttl_s: int = Field(default=8 * 3600, gt=0, description="Browser session lifetime.")
     cookie_secure: bool = Field(default=False, description="Send session cookies only over HTTPS.")

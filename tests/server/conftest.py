@@ -8,6 +8,7 @@ connection error propagates), never skip.
 from __future__ import annotations
 
 import io
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import create_engine, text
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.orm import Session
 
 from sonorepro.api.app import create_app
@@ -95,6 +96,21 @@ def context(settings: Settings) -> Iterator[ServerContext]:
         yield ctx
     finally:
         ctx.stop()
+
+
+@contextmanager
+def statement_threads(engine: Engine) -> Iterator[list[tuple[str, int]]]:
+    """Each SQL statement run on ``engine`` inside the block with the thread that ran it."""
+    seen: list[tuple[str, int]] = []
+
+    def note(_conn: object, _cursor: object, statement: str, *_args: object) -> None:
+        seen.append((statement, threading.get_ident()))
+
+    event.listen(engine, "before_cursor_execute", note)
+    try:
+        yield seen
+    finally:
+        event.remove(engine, "before_cursor_execute", note)
 
 
 @dataclass

@@ -137,19 +137,21 @@ def create_app(
     errors.install(app)
     app.add_middleware(SecurityHeadersMiddleware)
     # Each resource's router straight onto the app: a router nested in another costs its matching on every request.
+    # FastAPI tries the routes one by one in this order (their paths never overlap), about 20,000 instructions each
+    # (callgrind): what the UI polls comes first, after the one health check that probes call.
     for module in (
         health,
-        auth,
-        users,
         patients,
         demonstrations,
-        recordings,
         models,
-        jobs,
-        robots,
         scans,
+        jobs,
+        recordings,
         telemetry,
+        robots,
         live,
+        auth,
+        users,
         audit,
     ):
         app.include_router(module.router, prefix=API_PREFIX)

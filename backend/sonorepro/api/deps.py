@@ -20,14 +20,17 @@ from __future__ import annotations
 import functools
 import inspect
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Any, Generic, TypeVar
 from urllib.parse import urlsplit
 
 from fastapi import APIRouter, Depends, Query, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
-from fastapi.security import APIKeyCookie, OAuth2PasswordBearer
+from fastapi.openapi.models import OAuth2 as OAuth2Model
+from fastapi.openapi.models import OAuthFlowPassword, OAuthFlows
+from fastapi.security.base import SecurityBase
+from fastapi.security.utils import get_authorization_scheme_param
 from sqlalchemy.orm import Session
 
 from sonorepro.services import auth
@@ -39,9 +42,6 @@ SESSION_COOKIE = "sonorepro_session"
 CSRF_HEADER = "X-CSRF-Token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
-_bearer = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token", auto_error=False)
-_cookie = APIKeyCookie(name=SESSION_COOKIE, auto_error=False)
-
 
 async def get_context(request: Request) -> ServerContext:
     """The server's parts (built once, in the lifespan)."""
@@ -52,22 +52,15 @@ async def get_context(request: Request) -> ServerContext:
 ContextDep = Annotated[ServerContext, Depends(get_context)]
 
 
-async def get_db(context: ContextDep) -> AsyncIterator[Session]:
+async def get_db(request: Request) -> Session:
     """One session per request; services commit their own writes, anything uncommitted is rolled back.
 
     Making the session touches no database: it connects at its first query, in the endpoint's worker thread, and
-    :class:`Router` closes it there when the endpoint returns. Closing it again here, after the response, costs
-    nothing then; it matters only for a request refused before its endpoint ran (the credential's check in
-    :func:`refusal_before_validation` may have queried).
+    :class:`Router` closes it there when the endpoint returns (or :func:`refusal_before_validation`, when only a
+    refusal's check queried). A request refused before either never connected, so there is nothing to close.
     """
-    session = context.sessions()
-    try:
-        yield session
-    finally:
-        if session.in_transaction() and context.engine.dialect.name != "sqlite":
-            await run_in_threadpool(session.close)  # a round trip to PostgreSQL: not on the event loop
-        else:
-            session.close()
+    context: ServerContext = request.app.state.context
+    return context.sessions()
 
 
 SessionDep = Annotated[Session, Depends(get_db)]
@@ -99,16 +92,20 @@ class Principal:
 
 
 class PresentedCredential(Deferred[Principal]):
-    """The bearer token or session cookie a request presented, checked against the database when resolved (once
-    per request: every guard of the request shares it). Nothing of a credential is cached between requests, so a
-    revocation, logout, expiry or deactivation takes effect from the next request on."""
+    """The bearer token or session cookie a request presented, checked when resolved (once per request: every guard
+    of the request shares it). A write checks it against the database; a read may reuse a check of the last
+    moments (:class:`~sonorepro.services.credentials.CredentialCache`, emptied by every change to a user or token),
+    so a revocation, logout, expiry or deactivation takes effect from the next request on."""
 
-    def __init__(self, context: ServerContext, db: Session, token: str, *, via_cookie: bool, csrf: str | None) -> None:
+    def __init__(
+        self, context: ServerContext, db: Session, token: str, *, via_cookie: bool, read: bool, csrf: str | None
+    ) -> None:
         self._context = context
         self._db = db
         self._token = token
         self._via_cookie = via_cookie
-        self._csrf = csrf  # the X-CSRF-Token header of a write, None for a read
+        self._read = read  # a safe method (GET, HEAD, OPTIONS)
+        self._csrf = csrf  # the X-CSRF-Token header of a cookie's write, None otherwise
         self._principal: Principal | None = None
 
     @property
@@ -118,7 +115,8 @@ class PresentedCredential(Deferred[Principal]):
     def resolve(self) -> Principal:
         if self._principal is None:
             kind = TokenKind.SESSION if self._via_cookie else TokenKind.API
-            user, token = auth.resolve_token(self._db, self._context.signing_key, self._token, kind=kind)
+            check = self._context.credentials.resolve if self._read else auth.resolve_token
+            user, token = check(self._db, self._context.signing_key, self._token, kind=kind)
             if (
                 self._via_cookie
                 and self._csrf is not None
@@ -153,23 +151,42 @@ def _defer(request: Request, check: Deferred[Any]) -> None:
     request.state.sonorepro_deferred = [*getattr(request.state, "sonorepro_deferred", ()), check]
 
 
-async def get_principal(
-    request: Request,
-    db: SessionDep,
-    context: ContextDep,
-    bearer: Annotated[str | None, Depends(_bearer)],
-    cookie: Annotated[str | None, Depends(_cookie)],
-) -> PresentedCredential:
-    """The request's credential, to be checked in the endpoint's thread; 401 at once when there is none."""
-    if bearer:
-        credential = PresentedCredential(context, db, bearer, via_cookie=False, csrf=None)
-    elif cookie:
-        csrf = None if request.method in SAFE_METHODS else request.headers.get(CSRF_HEADER, "")
-        credential = PresentedCredential(context, db, cookie, via_cookie=True, csrf=csrf)
-    else:
-        raise AuthenticationError("log in, or send an API token as 'Authorization: Bearer <token>'")
-    _defer(request, credential)
-    return credential
+class CredentialScheme(SecurityBase):
+    """How a request signs in: ``Authorization: Bearer <token>`` (scripts) or the session cookie that
+    ``POST /auth/login`` sets (the browser UI, whose writes must also carry ``X-CSRF-Token``).
+
+    One dependency reads either and gives the request's :class:`PresentedCredential` (401 at once when there is
+    none), to be checked in the endpoint's thread. FastAPI solves every dependency of every request anew; this one
+    replaces three (a bearer scheme, a cookie scheme and one combining them), about a tenth of a read's cost. The
+    OpenAPI document shows it as the OAuth2 password flow scripts use; its description names the cookie.
+    """
+
+    def __init__(self, auth_path: str) -> None:
+        self.model = OAuth2Model(
+            flows=OAuthFlows(password=OAuthFlowPassword(tokenUrl=f"{auth_path}/token", scopes={})),
+            description=f"A bearer token from {auth_path}/token or {auth_path}/tokens; browsers use the "
+            f"{SESSION_COOKIE} cookie from {auth_path}/login instead, and send its CSRF token as {CSRF_HEADER} "
+            "with every write.",
+        )
+        self.scheme_name = "OAuth2PasswordBearer"
+
+    async def __call__(self, request: Request, db: SessionDep) -> PresentedCredential:
+        context: ServerContext = request.app.state.context
+        read = request.method in SAFE_METHODS
+        scheme, bearer = get_authorization_scheme_param(request.headers.get("Authorization"))
+        cookie = request.cookies.get(SESSION_COOKIE)
+        if scheme.lower() == "bearer" and bearer:
+            credential = PresentedCredential(context, db, bearer, via_cookie=False, read=read, csrf=None)
+        elif cookie:
+            csrf = None if read else request.headers.get(CSRF_HEADER, "")
+            credential = PresentedCredential(context, db, cookie, via_cookie=True, read=read, csrf=csrf)
+        else:
+            raise AuthenticationError("log in, or send an API token as 'Authorization: Bearer <token>'")
+        _defer(request, credential)
+        return credential
+
+
+get_principal = CredentialScheme(auth_path="/api/v1/auth")
 
 
 #: The caller's :class:`Principal` (a :class:`PresentedCredential` that :class:`Router` resolves).
@@ -208,9 +225,9 @@ async def refusal_before_validation(request: Request) -> None:
     FastAPI calls the dependencies before it reports invalid parameters, so the guards have run; their checks were
     only deferred. Only this error path pays the extra hand-off to a thread.
     """
-    checks = getattr(request.state, "sonorepro_deferred", ())
+    checks: list[Deferred[Any]] = getattr(request.state, "sonorepro_deferred", [])
     if checks:
-        await run_in_threadpool(lambda: [check.resolve() for check in checks])
+        await run_in_threadpool(_resolved_and_released, {str(n): check for n, check in enumerate(checks)})
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from sonorepro.settings import Settings
 from sonorepro.store.blobs import BlobStore
 from sonorepro.store.models import Job, JobStatus
+from sonorepro.store.rows import by_id
 from sonorepro.store.types import utcnow
 
 log = logging.getLogger(__name__)
@@ -241,4 +242,4 @@ def reap_stale(runtime: JobRuntime, *, now: datetime | None = None) -> list[uuid
 
 
 def get_job(db: Session, job_id: uuid.UUID) -> Job | None:
-    return db.get(Job, job_id)
+    return by_id(db, Job, job_id)

@@ -13,10 +13,11 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import func, select, text
+from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
 from sonorepro.store.models import AuditEntry, User
+from sonorepro.store.rows import page
 from sonorepro.store.types import utcnow
 
 GENESIS_HASH = "0" * 64
@@ -125,6 +126,4 @@ def verify_chain(db: Session, *, batch: int = 1000) -> ChainVerification:
 
 def list_entries(db: Session, *, offset: int, limit: int) -> tuple[list[AuditEntry], int]:
     """A page of entries, newest first, and the total count."""
-    count = db.scalar(select(func.count()).select_from(AuditEntry)) or 0
-    rows = db.scalars(select(AuditEntry).order_by(AuditEntry.seq.desc()).offset(offset).limit(limit)).all()
-    return list(rows), count
+    return page(db, select(AuditEntry).order_by(AuditEntry.seq.desc()), offset=offset, limit=limit)

@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session, joinedload
 from sonorepro.services import audit
 from sonorepro.services.errors import AuthenticationError, NotFoundError, PermissionDeniedError, RateLimitedError
 from sonorepro.store.models import ApiToken, Role, TokenKind, User
+from sonorepro.store.rows import by_id
 from sonorepro.store.types import utcnow
 
 # argon2-cffi's defaults are argon2id with parameters above the OWASP minimum (DESIGN.md, security facts).
@@ -180,16 +181,25 @@ def resolve_token(db: Session, key: bytes, token: str, *, kind: TokenKind) -> tu
     from the next request on.
     """
     record = db.scalar(_TOKEN_WITH_USER, {"digest": token_digest(key, token)})
-    now = utcnow()
-    if record is None or record.kind != kind.value:
-        raise AuthenticationError("invalid credentials; log in again or use a valid API token")
+    if record is None:
+        raise AuthenticationError(INVALID_CREDENTIALS)
+    check_usable(record.user, record, kind=kind)
+    return record.user, record
+
+
+INVALID_CREDENTIALS = "invalid credentials; log in again or use a valid API token"
+
+
+def check_usable(user: User, record: ApiToken, *, kind: TokenKind) -> None:
+    """Raise :class:`AuthenticationError` unless ``record`` is a live credential of ``kind`` of an active ``user``."""
+    if record.kind != kind.value:
+        raise AuthenticationError(INVALID_CREDENTIALS)
     if record.revoked_at is not None:
         raise AuthenticationError("this token was revoked; create a new one")
-    if record.expires_at is not None and record.expires_at <= now:
+    if record.expires_at is not None and record.expires_at <= utcnow():
         raise AuthenticationError("this session has expired; log in again")
-    if not record.user.active:
+    if not user.active:
         raise AuthenticationError("this account is deactivated")
-    return record.user, record
 
 
 def csrf_matches(key: bytes, record: ApiToken, presented: str | None) -> bool:
@@ -213,7 +223,7 @@ def list_tokens(db: Session, user: User) -> list[ApiToken]:
 
 def revoke_token(db: Session, actor: User, token_id: uuid.UUID) -> ApiToken:
     """Revoke an API token. Users revoke their own; admins may revoke anyone's."""
-    record = db.get(ApiToken, token_id)
+    record = by_id(db, ApiToken, token_id)
     if record is None or record.kind != TokenKind.API.value:
         raise NotFoundError(f"no API token {token_id}")
     if record.user_id != actor.id and actor.role != Role.ADMIN.value:

@@ -12,6 +12,7 @@ from sonorepro.jobs.builtin import BUILTIN_KINDS
 from sonorepro.jobs.core import JobKind, JobRuntime
 from sonorepro.jobs.queue import JobQueue
 from sonorepro.services.auth import LoginThrottle, configure_password_hashing
+from sonorepro.services.credentials import CredentialCache
 from sonorepro.services.models import TRAIN_JOB, TRAIN_KIND
 from sonorepro.services.recordings import RecordingManager
 from sonorepro.services.robots import RobotReservations
@@ -56,6 +57,7 @@ class ServerContext:
     recordings: RecordingManager
     throttle: LoginThrottle
     signing_key: bytes
+    credentials: CredentialCache
 
     def start(self) -> None:
         """Recover what a previous run left, then start the workers."""
@@ -97,6 +99,8 @@ def build_context(
         upgrade(engine)
     runtime = job_runtime(settings, engine=engine)
     robots_held = RobotReservations()  # one scan or one live recording per robot
+    credentials = CredentialCache(settings.credential_cache_s)
+    credentials.watch(runtime.sessions)
     return ServerContext(
         settings=settings,
         engine=engine,
@@ -107,4 +111,5 @@ def build_context(
         recordings=RecordingManager(settings, runtime.sessions, runtime.blobs, robots_held),
         throttle=LoginThrottle(settings.login_max_failures, settings.login_window_s),
         signing_key=settings.signing_key(),
+        credentials=credentials,
     )

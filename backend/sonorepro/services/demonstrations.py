@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
@@ -33,6 +33,7 @@ from sonorepro.services.patients import get_patient
 from sonorepro.services.sessions import current_session, get_session
 from sonorepro.store.blobs import BlobStore
 from sonorepro.store.models import Demonstration, DemonstrationStatus, User
+from sonorepro.store.rows import by_id, page
 from sonorepro.store.types import utcnow
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -191,7 +192,7 @@ def _sha_of(path: Path) -> str:
 
 
 def get_demonstration(db: Session, demonstration_id: uuid.UUID) -> Demonstration:
-    demo = db.get(Demonstration, demonstration_id)
+    demo = by_id(db, Demonstration, demonstration_id)
     if demo is None:
         raise NotFoundError(f"no demonstration {demonstration_id}")
     return demo
@@ -205,13 +206,12 @@ def list_demonstrations(
     where = [Demonstration.patient_id == patient_id]
     if status is not None:
         where.append(Demonstration.status == status)
-    count = db.scalar(select(func.count()).select_from(Demonstration).where(*where)) or 0
+    rows, count = page(
+        db, select(Demonstration).where(*where).order_by(Demonstration.created_at), offset=offset, limit=limit
+    )
     if count == 0:  # only then can the patient be unknown (a demonstration's patient exists: foreign key)
         get_patient(db, patient_id)
-    rows = db.scalars(
-        select(Demonstration).where(*where).order_by(Demonstration.created_at).offset(offset).limit(limit)
-    )
-    return list(rows), count
+    return rows, count
 
 
 def approve(db: Session, actor: User, demonstration_id: uuid.UUID, password: str) -> Demonstration:

@@ -10,7 +10,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
 from sonorepro.jobs.core import JobContext, JobKind, JobRuntime
@@ -20,6 +20,7 @@ from sonorepro.services.errors import ConflictError, InvalidInputError, NotFound
 from sonorepro.services.jsonable import plain_json
 from sonorepro.services.patients import get_patient
 from sonorepro.store.models import Demonstration, DemonstrationStatus, Job, ModelStatus, TrainedModel, User
+from sonorepro.store.rows import by_id, page
 from sonorepro.store.types import utcnow
 
 TRAIN_JOB = "train_model"
@@ -105,7 +106,7 @@ def request_training(
 
 
 def get_model(db: Session, model_id: uuid.UUID) -> TrainedModel:
-    model = db.get(TrainedModel, model_id)
+    model = by_id(db, TrainedModel, model_id)
     if model is None:
         raise NotFoundError(f"no model {model_id}")
     return model
@@ -114,24 +115,21 @@ def get_model(db: Session, model_id: uuid.UUID) -> TrainedModel:
 def list_models(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[TrainedModel], int]:
     """One page of the patient's models, newest first, and how many there are; raises :class:`NotFoundError` for an
     unknown patient."""
-    where = TrainedModel.patient_id == patient_id
-    count = db.scalar(select(func.count()).select_from(TrainedModel).where(where)) or 0
-    if count == 0:  # only then can the patient be unknown (a model's patient exists: foreign key)
-        get_patient(db, patient_id)
     # Every model's demonstration ids in one more query, not one query per model (the answer lists them).
     query = (
         select(TrainedModel)
         .options(selectinload(TrainedModel.demonstrations).load_only(Demonstration.id))
-        .where(where)
+        .where(TrainedModel.patient_id == patient_id)
         .order_by(TrainedModel.created_at.desc())
-        .offset(offset)
-        .limit(limit)
     )
-    return list(db.scalars(query)), count
+    rows, count = page(db, query, offset=offset, limit=limit)
+    if count == 0:  # only then can the patient be unknown (a model's patient exists: foreign key)
+        get_patient(db, patient_id)
+    return rows, count
 
 
 def get_job(db: Session, job_id: uuid.UUID) -> Job:
-    job = db.get(Job, job_id)
+    job = by_id(db, Job, job_id)
     if job is None:
         raise NotFoundError(f"no job {job_id}")
     return job
@@ -139,7 +137,7 @@ def get_job(db: Session, job_id: uuid.UUID) -> Job:
 
 def _set_model(runtime: JobRuntime, model_id: uuid.UUID, **values: Any) -> None:
     with runtime.sessions() as db:
-        model = db.get(TrainedModel, model_id)
+        model = by_id(db, TrainedModel, model_id)
         if model is None:  # the patient was deleted meanwhile: nothing to update
             return
         for key, value in values.items():
@@ -162,7 +160,7 @@ def _train(context: JobContext, payload: dict[str, Any]) -> dict[str, Any]:
     runtime = context.runtime
     model_id = uuid.UUID(payload["model_id"])
     with runtime.sessions() as db:
-        model = db.get(TrainedModel, model_id)
+        model = by_id(db, TrainedModel, model_id)
         if model is None:
             raise NotFoundError(f"model {model_id} no longer exists (patient deleted?)")
         shas = [d.blob_sha256 for d in model.demonstrations]

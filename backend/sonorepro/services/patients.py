@@ -7,12 +7,13 @@ import uuid
 from dataclasses import dataclass
 from datetime import date
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
 from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError
 from sonorepro.store.models import Patient, PatientIdentity, User
+from sonorepro.store.rows import by_id, page
 
 CODE_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{2,63}$")
 LIMBS = ("left-leg", "right-leg", "left-arm", "right-arm", "phantom")
@@ -71,7 +72,7 @@ def create_patient(
 
 def get_patient(db: Session, patient_id: uuid.UUID) -> Patient:
     """The patient with this id; raises :class:`NotFoundError`."""
-    patient = db.get(Patient, patient_id)
+    patient = by_id(db, Patient, patient_id)
     if patient is None:
         raise NotFoundError(f"no patient {patient_id}")
     return patient
@@ -80,9 +81,7 @@ def get_patient(db: Session, patient_id: uuid.UUID) -> Patient:
 def list_patients(db: Session, *, offset: int, limit: int, code_prefix: str | None = None) -> tuple[list[Patient], int]:
     """One page of patients by code (optionally those whose code starts with ``code_prefix``) and how many match."""
     where = [Patient.code.startswith(code_prefix, autoescape=True)] if code_prefix else []
-    count = db.scalar(select(func.count()).select_from(Patient).where(*where)) or 0
-    rows = db.scalars(select(Patient).where(*where).order_by(Patient.code).offset(offset).limit(limit)).all()
-    return list(rows), count
+    return page(db, select(Patient).where(*where).order_by(Patient.code), offset=offset, limit=limit)
 
 
 def update_patient(

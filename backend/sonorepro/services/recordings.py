@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from sonorepro.services import audit
@@ -50,6 +50,7 @@ from sonorepro.services.telemetry import TelemetryHub
 from sonorepro.settings import Settings
 from sonorepro.store.blobs import BlobStore
 from sonorepro.store.models import Demonstration, RecordingSession, RecordingStatus, Scan, User
+from sonorepro.store.rows import by_id, page
 from sonorepro.store.types import utcnow
 
 if TYPE_CHECKING:
@@ -365,7 +366,7 @@ class RecordingManager:
             status, error = RecordingStatus.FAILED.value, f"{type(failure).__name__}: {failure}"
             shutil.rmtree(path.parent, ignore_errors=True)
         with self.sessions() as db:
-            row = db.get(RecordingSession, recording_id)
+            row = by_id(db, RecordingSession, recording_id)
             if row is not None:
                 row.status, row.error, row.quality, row.stopped_at = status, error, quality, utcnow()
                 audit.record(
@@ -575,7 +576,7 @@ class RecordingManager:
 
 
 def get_recording(db: Session, recording_id: uuid.UUID) -> RecordingSession:
-    row = db.get(RecordingSession, recording_id)
+    row = by_id(db, RecordingSession, recording_id)
     if row is None:
         raise NotFoundError(f"no recording {recording_id}")
     return row
@@ -584,8 +585,12 @@ def get_recording(db: Session, recording_id: uuid.UUID) -> RecordingSession:
 def list_recordings(
     db: Session, patient_id: uuid.UUID, *, offset: int, limit: int
 ) -> tuple[list[RecordingSession], int]:
-    get_patient(db, patient_id)
-    where = RecordingSession.patient_id == patient_id
-    count = db.scalar(select(func.count()).select_from(RecordingSession).where(where)) or 0
-    query = select(RecordingSession).where(where).order_by(RecordingSession.created_at.desc())
-    return list(db.scalars(query.offset(offset).limit(limit))), count
+    query = (
+        select(RecordingSession)
+        .where(RecordingSession.patient_id == patient_id)
+        .order_by(RecordingSession.created_at.desc())
+    )
+    rows, count = page(db, query, offset=offset, limit=limit)
+    if count == 0:  # only then can the patient be unknown (a recording's patient exists: foreign key)
+        get_patient(db, patient_id)
+    return rows, count

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from sonorepro.services import audit
@@ -46,6 +46,7 @@ from sonorepro.store.models import (
     TrainedModel,
     User,
 )
+from sonorepro.store.rows import by_id, page
 from sonorepro.store.types import utcnow
 
 log = logging.getLogger(__name__)
@@ -362,7 +363,7 @@ class ScanManager:
 
     def _update(self, scan_id: uuid.UUID, **values: Any) -> None:
         with self.sessions() as db:
-            scan = db.get(Scan, scan_id)
+            scan = by_id(db, Scan, scan_id)
             if scan is None:
                 return
             old = {key: plain_json(getattr(scan, key)) for key in values if key in ("status",)}
@@ -474,7 +475,7 @@ class ScanManager:
 
 def _ready_model(db: Session, model_id: uuid.UUID, patient: Patient | None = None) -> TrainedModel:
     """Model ``model_id`` (of ``patient`` when given), ready to scan with (404 when unknown, 409 until trained)."""
-    model = db.get(TrainedModel, model_id)
+    model = by_id(db, TrainedModel, model_id)
     if model is None or (patient is not None and model.patient_id != patient.id):
         whose = f"no model {model_id}" if patient is None else f"patient {patient.code} has no model {model_id}"
         raise NotFoundError(whose, field="model_id")
@@ -484,15 +485,15 @@ def _ready_model(db: Session, model_id: uuid.UUID, patient: Patient | None = Non
 
 
 def get_scan(db: Session, scan_id: uuid.UUID) -> Scan:
-    scan = db.get(Scan, scan_id)
+    scan = by_id(db, Scan, scan_id)
     if scan is None:
         raise NotFoundError(f"no scan {scan_id}")
     return scan
 
 
 def list_scans(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[Scan], int]:
-    get_patient(db, patient_id)
-    where = Scan.patient_id == patient_id
-    count = db.scalar(select(func.count()).select_from(Scan).where(where)) or 0
-    query = select(Scan).where(where).order_by(Scan.created_at.desc()).offset(offset).limit(limit)
-    return list(db.scalars(query)), count
+    query = select(Scan).where(Scan.patient_id == patient_id).order_by(Scan.created_at.desc())
+    rows, count = page(db, query, offset=offset, limit=limit)
+    if count == 0:  # only then can the patient be unknown (a scan's patient exists: foreign key)
+        get_patient(db, patient_id)
+    return rows, count

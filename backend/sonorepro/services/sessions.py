@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import uuid
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
 from sonorepro.services.errors import ConflictError, NotFoundError
 from sonorepro.services.patients import get_patient
 from sonorepro.store.models import ExamSession, User
+from sonorepro.store.rows import by_id, page
 from sonorepro.store.types import utcnow
 
 
@@ -31,7 +32,7 @@ def _new_session(db: Session, actor: User, patient_id: uuid.UUID, notes: str) ->
 
 
 def get_session(db: Session, session_id: uuid.UUID) -> ExamSession:
-    session = db.get(ExamSession, session_id)
+    session = by_id(db, ExamSession, session_id)
     if session is None:
         raise NotFoundError(f"no exam session {session_id}")
     return session
@@ -62,8 +63,8 @@ def close_session(db: Session, actor: User, patient_id: uuid.UUID, session_id: u
 
 
 def list_sessions(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[ExamSession], int]:
-    get_patient(db, patient_id)
-    where = ExamSession.patient_id == patient_id
-    count = db.scalar(select(func.count()).select_from(ExamSession).where(where)) or 0
-    query = select(ExamSession).where(where).order_by(ExamSession.started_at.desc()).offset(offset).limit(limit)
-    return list(db.scalars(query)), count
+    query = select(ExamSession).where(ExamSession.patient_id == patient_id).order_by(ExamSession.started_at.desc())
+    rows, count = page(db, query, offset=offset, limit=limit)
+    if count == 0:  # only then can the patient be unknown (a session's patient exists: foreign key)
+        get_patient(db, patient_id)
+    return rows, count

@@ -21,6 +21,7 @@ from sqlalchemy.orm import Session
 from sonorepro.services.errors import ConflictError, InvalidInputError
 from sonorepro.store.blobs import BlobStore
 from sonorepro.store.models import Demonstration, DemonstrationStatus, Scan, TrainedModel
+from sonorepro.store.rows import by_id
 
 FloatList = list[float]
 
@@ -83,7 +84,7 @@ def demonstration_trace(
 
 
 def _validation(db: Session, scan: Scan) -> list[Demonstration]:
-    model = db.get(TrainedModel, scan.model_id)
+    model = by_id(db, TrainedModel, scan.model_id)
     assert model is not None  # a scan's model is kept (foreign key)
     return [d for d in model.demonstrations if d.status == DemonstrationStatus.APPROVED.value]
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 import re
 import uuid
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
 from sonorepro.services.auth import hash_password
 from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError
 from sonorepro.store.models import Role, User
+from sonorepro.store.rows import by_id, page
 
 USERNAME_PATTERN = re.compile(r"^[a-z0-9][a-z0-9._-]{1,63}$")
 MIN_PASSWORD_LENGTH = 12
@@ -53,16 +54,14 @@ def create_user(db: Session, actor: User | None, username: str, password: str, r
 
 
 def get_user(db: Session, user_id: uuid.UUID) -> User:
-    user = db.get(User, user_id)
+    user = by_id(db, User, user_id)
     if user is None:
         raise NotFoundError(f"no user {user_id}")
     return user
 
 
 def list_users(db: Session, *, offset: int, limit: int) -> tuple[list[User], int]:
-    count = db.scalar(select(func.count()).select_from(User)) or 0
-    rows = db.scalars(select(User).order_by(User.username).offset(offset).limit(limit)).all()
-    return list(rows), count
+    return page(db, select(User).order_by(User.username), offset=offset, limit=limit)
 
 
 def update_user(

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import uuid
+
 from fastapi.testclient import TestClient
+from sqlalchemy import update
+
+from sonorepro.store.models import ApiToken
+from sonorepro.store.types import utcnow
 
 from ..conftest import PASSWORD, Server
 
@@ -67,6 +73,27 @@ def test_api_tokens_are_revocable_and_stored_hashed(server: Server) -> None:
     after = server.client.get("/api/v1/auth/me", headers=headers)
     assert after.status_code == 401
     assert "revoked" in after.json()["detail"]
+
+
+def test_reads_may_reuse_a_recent_check_but_writes_always_ask_the_database(server: Server) -> None:
+    created = server.client.post("/api/v1/auth/tokens", json={"name": "cached"}, headers=server.auth("sonographer"))
+    headers = {"Authorization": f"Bearer {created.json()['access_token']}"}
+    cache = server.context.credentials
+    age, cache.max_age_s = cache.max_age_s, 60.0  # no flakiness on a slow machine
+    try:
+        assert server.client.get("/api/v1/auth/me", headers=headers).status_code == 200
+        # Revoked behind the server's back (as another process would): only the age of the check bounds a read.
+        with server.context.engine.begin() as connection:
+            token_id = uuid.UUID(created.json()["id"])
+            connection.execute(update(ApiToken).where(ApiToken.id == token_id).values(revoked_at=utcnow()))
+        assert server.client.get("/api/v1/auth/me", headers=headers).status_code == 200
+        write = server.client.post("/api/v1/patients", json={"code": "CACHED-1"}, headers=headers)
+        assert write.status_code == 401
+        assert "revoked" in write.json()["detail"]
+    finally:
+        cache.max_age_s = age
+        cache.invalidate()
+    assert server.client.get("/api/v1/auth/me", headers=headers).status_code == 401
 
 
 def test_login_is_rate_limited(server: Server) -> None:

@@ -1,6 +1,6 @@
 """The request dependencies: the SQL an authenticated read costs, where it runs (one thread per request, a quick read
 on SQLite on the event loop), that each request hands its connection back and never waits for one, that refusals
-come before validation errors, and that a revoked credential stops at the very next request (nothing is cached)."""
+come before validation errors, and that a revoked credential stops at the very next request."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import anyio.to_thread
 import pytest
 from fastapi import APIRouter, FastAPI
 from fastapi.testclient import TestClient
-from sqlalchemy import Engine, event
+from sqlalchemy import Engine
 
 from sonorepro.api.app import check_routes, create_app
 from sonorepro.api.deps import PageDep, PageParams, Reader, Router
@@ -24,7 +24,7 @@ from sonorepro.services import audit, auth, models, patients, users
 from sonorepro.services.context import BACKGROUND_CONNECTIONS, ServerContext, build_context
 from sonorepro.store.models import TokenKind
 
-from ..conftest import PASSWORD, approved_demonstrations, make_settings
+from ..conftest import PASSWORD, approved_demonstrations, make_settings, statement_threads
 
 
 @pytest.fixture
@@ -39,38 +39,16 @@ def app_client(context: ServerContext) -> Iterator[tuple[TestClient, dict[str, s
 
 
 @contextmanager
-def statement_threads(engine: Engine) -> Iterator[list[tuple[str, int]]]:
-    """Each SQL statement run on ``engine`` inside the block with the thread that ran it."""
-    seen: list[tuple[str, int]] = []
-
-    def note(_conn: object, _cursor: object, statement: str, *_args: object) -> None:
-        seen.append((statement, threading.get_ident()))
-
-    event.listen(engine, "before_cursor_execute", note)
-    try:
-        yield seen
-    finally:
-        event.remove(engine, "before_cursor_execute", note)
-
-
-@contextmanager
 def statements(engine: Engine) -> Iterator[list[str]]:
     """The SQL statements run on ``engine`` inside the block, by any thread but this test's own."""
-    seen: list[str] = []
     test_thread = threading.get_ident()
-
-    def note(_conn: object, _cursor: object, statement: str, *_args: object) -> None:
-        if threading.get_ident() != test_thread:
-            seen.append(statement)
-
-    event.listen(engine, "before_cursor_execute", note)
-    try:
-        yield seen
-    finally:
-        event.remove(engine, "before_cursor_execute", note)
+    found: list[str] = []
+    with statement_threads(engine) as seen:
+        yield found
+    found.extend(statement for statement, thread in seen if thread != test_thread)
 
 
-def test_an_authenticated_read_is_two_statements(
+def test_an_authenticated_read_checks_its_token_once_then_reuses_the_check(
     context: ServerContext, app_client: tuple[TestClient, dict[str, str]]
 ) -> None:
     client, headers = app_client
@@ -80,6 +58,9 @@ def test_an_authenticated_read_is_two_statements(
     assert answer.status_code == 200, answer.text
     assert len(seen) == 2, seen  # the token with its user (one join), then the patient
     assert "JOIN users" in seen[0]
+    with statements(context.engine) as again:
+        assert client.get(f"/api/v1/patients/{patient}", headers=headers).status_code == 200
+    assert len(again) == 1, again  # the check of a moment ago is reused: only the patient
 
 
 def test_lists_cost_the_same_statements_however_long(
@@ -99,9 +80,10 @@ def test_lists_cost_the_same_statements_however_long(
         assert answer.status_code == 200, answer.text
         seen[kind] = (len(run), answer.json())
     assert seen["demonstrations"][1]["count"] == 3
-    assert seen["demonstrations"][0] == 3  # token, count, page
+    assert seen["demonstrations"][0] == 2  # the token, then the page with its total (a window count)
     assert seen["models"][1]["count"] == 3
-    assert seen["models"][0] == 4  # token, count, page, then every listed model's demonstrations at once
+    # the token's check of the read before is reused; the page, then every listed model's demonstrations at once
+    assert seen["models"][0] == 2
     assert all(len(model["demonstration_ids"]) == 3 for model in seen["models"][1]["data"])
 
 
