@@ -29,11 +29,11 @@ from sonorepro.services.errors import (
     UnavailableError,
     UnsupportedTypeError,
 )
-from sonorepro.services.patients import get_patient
+from sonorepro.services.patients import get_patient, page_of_patient
 from sonorepro.services.sessions import current_session, get_session
 from sonorepro.store.blobs import BlobStore
 from sonorepro.store.models import Demonstration, DemonstrationStatus, User
-from sonorepro.store.rows import by_id, page
+from sonorepro.store.rows import by_id
 from sonorepro.store.types import utcnow
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -206,12 +206,8 @@ def list_demonstrations(
     where = [Demonstration.patient_id == patient_id]
     if status is not None:
         where.append(Demonstration.status == status)
-    rows, count = page(
-        db, select(Demonstration).where(*where).order_by(Demonstration.created_at), offset=offset, limit=limit
-    )
-    if count == 0:  # only then can the patient be unknown (a demonstration's patient exists: foreign key)
-        get_patient(db, patient_id)
-    return rows, count
+    query = select(Demonstration).where(*where).order_by(Demonstration.created_at)
+    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)
 
 
 def approve(db: Session, actor: User, demonstration_id: uuid.UUID, password: str) -> Demonstration:

@@ -18,9 +18,9 @@ from sonorepro.jobs.queue import JobQueue
 from sonorepro.services import audit
 from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError
 from sonorepro.services.jsonable import plain_json
-from sonorepro.services.patients import get_patient
+from sonorepro.services.patients import get_patient, page_of_patient
 from sonorepro.store.models import Demonstration, DemonstrationStatus, Job, ModelStatus, TrainedModel, User
-from sonorepro.store.rows import by_id, page
+from sonorepro.store.rows import by_id
 from sonorepro.store.types import utcnow
 
 TRAIN_JOB = "train_model"
@@ -122,10 +122,7 @@ def list_models(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) 
         .where(TrainedModel.patient_id == patient_id)
         .order_by(TrainedModel.created_at.desc())
     )
-    rows, count = page(db, query, offset=offset, limit=limit)
-    if count == 0:  # only then can the patient be unknown (a model's patient exists: foreign key)
-        get_patient(db, patient_id)
-    return rows, count
+    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)
 
 
 def get_job(db: Session, job_id: uuid.UUID) -> Job:

@@ -7,13 +7,13 @@ import uuid
 from dataclasses import dataclass
 from datetime import date
 
-from sqlalchemy import select
+from sqlalchemy import Select, select
 from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
 from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError
 from sonorepro.store.models import Patient, PatientIdentity, User
-from sonorepro.store.rows import by_id, page
+from sonorepro.store.rows import M, by_id, page
 
 CODE_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{2,63}$")
 LIMBS = ("left-leg", "right-leg", "left-arm", "right-arm", "phantom")
@@ -76,6 +76,17 @@ def get_patient(db: Session, patient_id: uuid.UUID) -> Patient:
     if patient is None:
         raise NotFoundError(f"no patient {patient_id}")
     return patient
+
+
+def page_of_patient(
+    db: Session, patient_id: uuid.UUID, query: Select[M], *, offset: int, limit: int
+) -> tuple[list[M], int]:
+    """One page of ``query`` (the rows of patient ``patient_id``) and their total; raises :class:`NotFoundError` for
+    an unknown patient. Every row's patient exists (foreign key), so only an empty list asks for the patient."""
+    rows, count = page(db, query, offset=offset, limit=limit)
+    if count == 0:
+        get_patient(db, patient_id)
+    return rows, count
 
 
 def list_patients(db: Session, *, offset: int, limit: int, code_prefix: str | None = None) -> tuple[list[Patient], int]:

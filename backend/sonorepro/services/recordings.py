@@ -43,14 +43,14 @@ from sqlalchemy.orm import Session, sessionmaker
 from sonorepro.services import audit
 from sonorepro.services.demonstrations import Upload, upload_demonstration
 from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError, UnavailableError
-from sonorepro.services.patients import get_patient
+from sonorepro.services.patients import get_patient, page_of_patient
 from sonorepro.services.robots import RobotReservations
 from sonorepro.services.scans import ACTIVE as SCAN_ACTIVE
 from sonorepro.services.telemetry import TelemetryHub
 from sonorepro.settings import Settings
 from sonorepro.store.blobs import BlobStore
 from sonorepro.store.models import Demonstration, RecordingSession, RecordingStatus, Scan, User
-from sonorepro.store.rows import by_id, page
+from sonorepro.store.rows import by_id
 from sonorepro.store.types import utcnow
 
 if TYPE_CHECKING:
@@ -590,7 +590,4 @@ def list_recordings(
         .where(RecordingSession.patient_id == patient_id)
         .order_by(RecordingSession.created_at.desc())
     )
-    rows, count = page(db, query, offset=offset, limit=limit)
-    if count == 0:  # only then can the patient be unknown (a recording's patient exists: foreign key)
-        get_patient(db, patient_id)
-    return rows, count
+    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)

@@ -28,7 +28,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from sonorepro.services import audit
 from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError
 from sonorepro.services.jsonable import plain_json
-from sonorepro.services.patients import get_patient
+from sonorepro.services.patients import get_patient, page_of_patient
 from sonorepro.services.profile import Shaping, check_shaping
 from sonorepro.services.robots import SIM, Point, RobotReservations, available_robots, require_robot, site_devices
 from sonorepro.services.scan_points import PointLimits, ScanPoints, point_limits, resolve_points
@@ -46,7 +46,7 @@ from sonorepro.store.models import (
     TrainedModel,
     User,
 )
-from sonorepro.store.rows import by_id, page
+from sonorepro.store.rows import by_id
 from sonorepro.store.types import utcnow
 
 log = logging.getLogger(__name__)
@@ -493,7 +493,4 @@ def get_scan(db: Session, scan_id: uuid.UUID) -> Scan:
 
 def list_scans(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[Scan], int]:
     query = select(Scan).where(Scan.patient_id == patient_id).order_by(Scan.created_at.desc())
-    rows, count = page(db, query, offset=offset, limit=limit)
-    if count == 0:  # only then can the patient be unknown (a scan's patient exists: foreign key)
-        get_patient(db, patient_id)
-    return rows, count
+    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)

@@ -9,9 +9,9 @@ from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
 from sonorepro.services.errors import ConflictError, NotFoundError
-from sonorepro.services.patients import get_patient
+from sonorepro.services.patients import get_patient, page_of_patient
 from sonorepro.store.models import ExamSession, User
-from sonorepro.store.rows import by_id, page
+from sonorepro.store.rows import by_id
 from sonorepro.store.types import utcnow
 
 
@@ -64,7 +64,4 @@ def close_session(db: Session, actor: User, patient_id: uuid.UUID, session_id: u
 
 def list_sessions(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[ExamSession], int]:
     query = select(ExamSession).where(ExamSession.patient_id == patient_id).order_by(ExamSession.started_at.desc())
-    rows, count = page(db, query, offset=offset, limit=limit)
-    if count == 0:  # only then can the patient be unknown (a session's patient exists: foreign key)
-        get_patient(db, patient_id)
-    return rows, count
+    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)
