@@ -18,11 +18,11 @@ The reads are measured two ways, each endpoint on its own:
 Last, the same closed loop against a FastAPI app whose endpoint does nothing (``_floor_app.py``): what this
 machine allows any FastAPI server at that concurrency, so the gap above it is the server's own work.
 
-The load generator runs in this process on asyncio with one keep-alive HTTP/1.1 connection and one token per
-client (each browser has a session of its own) and a minimal client (``Connection`` below): httpx's async client
-costs about 0.9 ms of CPU per request on the 2-core machine, as much as the server's cheapest read, so it would
-measure itself. Client and server still share the
-machine's cores: each run prints the client's CPU use and the server's CPU per request.
+The load generator runs in this process on asyncio with one keep-alive HTTP/1.1 connection and one token per client
+(each browser has a session of its own) and a minimal client (``Connection`` below): httpx's async client costs
+about 0.9 ms of CPU per request on the 2-core machine, as much as the server's cheapest read, so it would measure
+itself. Client and server still share the machine's cores: each run prints the client's CPU use and the server's CPU
+per request.
 
     .venv/bin/python benchmarks/api.py [--clients 50] [--requests 20] [--rates 1,2] [--seconds 8] [--server-path DIR]
 """

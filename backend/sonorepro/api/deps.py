@@ -261,14 +261,19 @@ def _sessions(kwargs: dict[str, Any]) -> list[Session]:
     return found
 
 
+def _release(kwargs: dict[str, Any]) -> None:
+    """Close the sessions of an endpoint's arguments: their pooled connections go back from this thread."""
+    for session in _sessions(kwargs):
+        session.close()
+
+
 def _resolved_and_released(kwargs: dict[str, Any]) -> dict[str, Any]:
     """The arguments with their checks resolved, for an ``async def`` endpoint (which must not query): the
     connection the checks used goes back from this thread."""
     try:
         return _resolved(kwargs)
     finally:
-        for session in _sessions(kwargs):
-            session.close()
+        _release(kwargs)
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -299,8 +304,7 @@ def _blocking_in_one_thread(endpoint: Callable[..., Any]) -> Callable[..., Any]:
         try:
             return endpoint(**_resolved(kwargs))
         finally:
-            for session in _sessions(kwargs):  # its answer is built: the pooled connection goes back from here
-                session.close()
+            _release(kwargs)  # its answer is built
 
     @functools.wraps(endpoint)  # FastAPI reads the parameters (the dependencies) through __wrapped__
     async def run(**kwargs: Any) -> Any:

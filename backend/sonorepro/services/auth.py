@@ -34,6 +34,7 @@ _hasher = PasswordHasher()
 # Verifying against this when the user does not exist keeps failed logins equally slow for known and unknown names.
 _dummy_hash: str | None = None  # made on first use: hashing at import would slow every command's start
 TOKEN_PREFIX = "srp_"
+INVALID_CREDENTIALS = "invalid credentials; log in again or use a valid API token"
 
 
 def configure_password_hashing(*, time_cost: int, memory_kib: int, parallelism: int) -> None:
@@ -185,9 +186,6 @@ def resolve_token(db: Session, key: bytes, token: str, *, kind: TokenKind) -> tu
         raise AuthenticationError(INVALID_CREDENTIALS)
     check_usable(record.user, record, kind=kind)
     return record.user, record
-
-
-INVALID_CREDENTIALS = "invalid credentials; log in again or use a valid API token"
 
 
 def check_usable(user: User, record: ApiToken, *, kind: TokenKind) -> None:

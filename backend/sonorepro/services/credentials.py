@@ -124,9 +124,12 @@ class CredentialCache:
             session.info[self._changed] = True
 
     def _note_statement(self, state: ORMExecuteState) -> None:
-        # An UPDATE or DELETE statement (not a flush of loaded objects) on users or tokens.
+        # An UPDATE or DELETE statement (not a flush of loaded objects) on users or tokens. This runs for every ORM
+        # statement of the server: the statement's kind is tested first, and a SELECT goes no further.
+        if not (state.is_update or state.is_delete):
+            return
         mapper = state.bind_mapper
-        if (state.is_update or state.is_delete) and mapper is not None and mapper.class_ in _WATCHED:
+        if mapper is not None and mapper.class_ in _WATCHED:
             state.session.info[self._changed] = True
 
     def _on_commit(self, session: Session) -> None:
