@@ -72,6 +72,10 @@ class Settings(BaseSettings):
     credential_cache_s: float = Field(
         default=10.0, ge=0, le=60, description="How long a read may reuse a credential check (0: never)."
     )
+    # An API token's last use is written in batches this often (its time shown is at most this old).
+    token_use_flush_s: float = Field(
+        default=60.0, ge=1, le=3600, description="How often API tokens' last use is written to the database."
+    )
     max_upload_bytes: int = Field(default=256 * 1024 * 1024, gt=0, description="Largest demonstration upload.")
     session_ttl_s: int = Field(default=8 * 3600, gt=0, description="Browser session lifetime.")
     cookie_secure: bool = Field(default=False, description="Send session cookies only over HTTPS.")

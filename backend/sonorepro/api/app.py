@@ -47,18 +47,19 @@ def _operation_id(route: APIRoute) -> str:
     return f"{route.tags[0]}-{route.name}" if route.tags else route.name
 
 
-def _api_routes(routes: Sequence[BaseRoute]) -> Iterator[APIRoute]:
+def api_routes(routes: Sequence[BaseRoute]) -> Iterator[APIRoute]:
+    """Every API route among ``routes``, those of included routers too."""
     for route in routes:
         if isinstance(route, APIRoute):
             yield route
         included = getattr(route, "original_router", None)  # FastAPI keeps an included router as one route
         if included is not None:
-            yield from _api_routes(included.routes)
+            yield from api_routes(included.routes)
 
 
 def check_routes(app: FastAPI) -> None:
     """Every API route must come from a :class:`deps.Router`: only it resolves the deferred credential checks."""
-    unrouted = [route.path for route in _api_routes(app.routes) if not getattr(route.endpoint, ROUTED_MARK, False)]
+    unrouted = [route.path for route in api_routes(app.routes) if not getattr(route.endpoint, ROUTED_MARK, False)]
     if unrouted:
         raise TypeError(f"routes not registered through sonorepro.api.deps.Router: {', '.join(unrouted)}")
 

@@ -13,6 +13,11 @@ deferred to the endpoint's own worker thread, where :class:`Router` resolves it 
 closes the request's session after it (so a request holds a pooled connection only while it holds a thread).
 A request whose parameters fail validation still learns first that it is not signed in or not allowed
 (:func:`refusal_before_validation`).
+
+FastAPI solves every dependency of every request anew, about 70,000 instructions each (callgrind; a read of one
+patient is 1.8 million in all). So a request solves few: one security dependency per role guard, which only reads
+the request, and the parameters. :class:`Router` supplies the session and the server context (:data:`SessionDep`,
+:data:`ContextDep`) itself.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Generic, TypeVar
 from urllib.parse import urlsplit
 
-from fastapi import APIRouter, Depends, Query, Request, WebSocket
+from fastapi import APIRouter, Depends, Query, Request, WebSocket, params
 from fastapi.concurrency import run_in_threadpool
 from fastapi.openapi.models import OAuth2 as OAuth2Model
 from fastapi.openapi.models import OAuthFlowPassword, OAuthFlows
@@ -55,9 +60,9 @@ ContextDep = Annotated[ServerContext, Depends(get_context)]
 async def get_db(request: Request) -> Session:
     """One session per request; services commit their own writes, anything uncommitted is rolled back.
 
-    Making the session touches no database: it connects at its first query, in the endpoint's worker thread, and
-    :class:`Router` closes it there when the endpoint returns (or :func:`refusal_before_validation`, when only a
-    refusal's check queried). A request refused before either never connected, so there is nothing to close.
+    A :class:`Router` endpoint does not solve this dependency: the router opens the request's session itself, at
+    the first query (a credential's check or the endpoint's), in the endpoint's worker thread, and closes it there
+    when the endpoint returns. This function serves routes outside a router (none in the server).
     """
     context: ServerContext = request.app.state.context
     return context.sessions()
@@ -69,17 +74,12 @@ T = TypeVar("T")
 
 
 class Deferred(ABC, Generic[T]):
-    """A dependency's value that needs a query: :class:`Router` resolves it in the endpoint's worker thread, so the
-    endpoint receives what :meth:`resolve` returns."""
-
-    @property
-    @abstractmethod
-    def session(self) -> Session:
-        """The request's session, which :meth:`resolve` queries."""
+    """A dependency's value that needs a query: :class:`Router` resolves it in the endpoint's worker thread, with the
+    request's session, so the endpoint receives what :meth:`resolve` returns."""
 
     @abstractmethod
-    def resolve(self) -> T:
-        """The value, queried from :attr:`session`."""
+    def resolve(self, db: Session) -> T:
+        """The value, queried through ``db`` (the request's session)."""
 
 
 @dataclass(frozen=True)
@@ -97,32 +97,26 @@ class PresentedCredential(Deferred[Principal]):
     moments (:class:`~sonorepro.services.credentials.CredentialCache`, emptied by every change to a user or token),
     so a revocation, logout, expiry or deactivation takes effect from the next request on."""
 
-    def __init__(
-        self, context: ServerContext, db: Session, token: str, *, via_cookie: bool, read: bool, csrf: str | None
-    ) -> None:
+    def __init__(self, context: ServerContext, token: str, *, via_cookie: bool, read: bool, csrf: str | None) -> None:
         self._context = context
-        self._db = db
         self._token = token
         self._via_cookie = via_cookie
         self._read = read  # a safe method (GET, HEAD, OPTIONS)
         self._csrf = csrf  # the X-CSRF-Token header of a cookie's write, None otherwise
         self._principal: Principal | None = None
 
-    @property
-    def session(self) -> Session:
-        return self._db
-
-    def resolve(self) -> Principal:
+    def resolve(self, db: Session) -> Principal:
         if self._principal is None:
             kind = TokenKind.SESSION if self._via_cookie else TokenKind.API
             check = self._context.credentials.resolve if self._read else auth.resolve_token
-            user, token = check(self._db, self._context.signing_key, self._token, kind=kind)
+            user, token = check(db, self._context.signing_key, self._token, kind=kind)
             if (
                 self._via_cookie
                 and self._csrf is not None
                 and not auth.csrf_matches(self._context.signing_key, token, self._csrf)
             ):
                 raise PermissionDeniedError(f"missing or wrong {CSRF_HEADER} header; send the csrf_token from login")
+            self._context.token_use.note(token.id)
             self._principal = Principal(user=user, token=token, via_cookie=self._via_cookie)
         return self._principal
 
@@ -135,12 +129,8 @@ class UserInRole(Deferred[User]):
         self._allowed = allowed
         self._names = names
 
-    @property
-    def session(self) -> Session:
-        return self._credential.session
-
-    def resolve(self) -> User:
-        user = self._credential.resolve().user
+    def resolve(self, db: Session) -> User:
+        user = self._credential.resolve(db).user
         if self._allowed is not None and user.role not in self._allowed:
             raise PermissionDeniedError(f"this needs the role {self._names}; you are {user.role}")
         return user
@@ -151,17 +141,20 @@ def _defer(request: Request, check: Deferred[Any]) -> None:
     request.state.sonorepro_deferred = [*getattr(request.state, "sonorepro_deferred", ()), check]
 
 
+_CREDENTIAL = "sonorepro_credential"  # request.state: the request's one PresentedCredential
+AUTH_PATH = "/api/v1/auth"
+
+
 class CredentialScheme(SecurityBase):
     """How a request signs in: ``Authorization: Bearer <token>`` (scripts) or the session cookie that
     ``POST /auth/login`` sets (the browser UI, whose writes must also carry ``X-CSRF-Token``).
 
-    One dependency reads either and gives the request's :class:`PresentedCredential` (401 at once when there is
-    none), to be checked in the endpoint's thread. FastAPI solves every dependency of every request anew; this one
-    replaces three (a bearer scheme, a cookie scheme and one combining them), about a tenth of a read's cost. The
-    OpenAPI document shows it as the OAuth2 password flow scripts use; its description names the cookie.
+    As a dependency it reads either from the request and gives its :class:`PresentedCredential` (401 at once when
+    there is none), to be checked in the endpoint's thread; it depends on nothing else, so FastAPI solves one node
+    for it. The OpenAPI document shows it as the OAuth2 password flow scripts use; its description names the cookie.
     """
 
-    def __init__(self, auth_path: str) -> None:
+    def __init__(self, auth_path: str = AUTH_PATH) -> None:
         self.model = OAuth2Model(
             flows=OAuthFlows(password=OAuthFlowPassword(tokenUrl=f"{auth_path}/token", scopes={})),
             description=f"A bearer token from {auth_path}/token or {auth_path}/tokens; browsers use the "
@@ -170,41 +163,57 @@ class CredentialScheme(SecurityBase):
         )
         self.scheme_name = "OAuth2PasswordBearer"
 
-    async def __call__(self, request: Request, db: SessionDep) -> PresentedCredential:
+    @staticmethod
+    def presented(request: Request) -> PresentedCredential:
+        """The request's credential, read once (every guard of the request checks the same one)."""
+        credential: PresentedCredential | None = getattr(request.state, _CREDENTIAL, None)
+        if credential is not None:
+            return credential
         context: ServerContext = request.app.state.context
         read = request.method in SAFE_METHODS
         scheme, bearer = get_authorization_scheme_param(request.headers.get("Authorization"))
         cookie = request.cookies.get(SESSION_COOKIE)
         if scheme.lower() == "bearer" and bearer:
-            credential = PresentedCredential(context, db, bearer, via_cookie=False, read=read, csrf=None)
+            credential = PresentedCredential(context, bearer, via_cookie=False, read=read, csrf=None)
         elif cookie:
             csrf = None if read else request.headers.get(CSRF_HEADER, "")
-            credential = PresentedCredential(context, db, cookie, via_cookie=True, read=read, csrf=csrf)
+            credential = PresentedCredential(context, cookie, via_cookie=True, read=read, csrf=csrf)
         else:
             raise AuthenticationError("log in, or send an API token as 'Authorization: Bearer <token>'")
+        setattr(request.state, _CREDENTIAL, credential)
+        return credential
+
+    async def __call__(self, request: Request) -> Deferred[Any]:
+        credential = self.presented(request)
         _defer(request, credential)
         return credential
 
 
-get_principal = CredentialScheme(auth_path="/api/v1/auth")
+class RoleGuard(CredentialScheme):
+    """The credential scheme that also lets only users with one of ``allowed`` through (403 otherwise; None: any
+    signed-in user): one dependency for both, where a guard on top of the scheme would be two."""
+
+    def __init__(self, allowed: frozenset[str] | None, names: str) -> None:
+        super().__init__()
+        self._allowed = allowed
+        self._names = names
+
+    async def __call__(self, request: Request) -> Deferred[Any]:
+        check = UserInRole(self.presented(request), self._allowed, self._names)
+        _defer(request, check)
+        return check
+
+
+get_principal = CredentialScheme()
 
 
 #: The caller's :class:`Principal` (a :class:`PresentedCredential` that :class:`Router` resolves).
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
-_CredentialDep = Annotated[PresentedCredential, Depends(get_principal)]
 
 
-def require_roles(*roles: Role) -> Callable[[Request, PresentedCredential], Any]:
+def require_roles(*roles: Role) -> RoleGuard:
     """A dependency that lets only users with one of ``roles`` through (403 otherwise); no roles: any user."""
-    allowed = frozenset(role.value for role in roles) or None
-    names = " or ".join(role.value for role in roles)
-
-    async def guard(request: Request, credential: _CredentialDep) -> UserInRole:
-        check = UserInRole(credential, allowed, names)
-        _defer(request, check)
-        return check
-
-    return guard
+    return RoleGuard(frozenset(role.value for role in roles) or None, " or ".join(role.value for role in roles))
 
 
 #: The signed-in user, whatever their role.
@@ -227,7 +236,7 @@ async def refusal_before_validation(request: Request) -> None:
     """
     checks: list[Deferred[Any]] = getattr(request.state, "sonorepro_deferred", [])
     if checks:
-        await run_in_threadpool(_resolved_and_released, {str(n): check for n, check in enumerate(checks)})
+        await run_in_threadpool(_resolved_and_released, {str(n): check for n, check in enumerate(checks)}, {}, request)
 
 
 @dataclass(frozen=True)
@@ -247,33 +256,57 @@ async def get_page(
 PageDep = Annotated[PageParams, Depends(get_page)]
 
 
-def _resolved(kwargs: dict[str, Any]) -> dict[str, Any]:
-    return {name: value.resolve() if isinstance(value, Deferred) else value for name, value in kwargs.items()}
+class _RequestParts:
+    """The server's parts a :class:`Router` endpoint gets for one request: the context, and the request's session,
+    opened at its first use (a request that never queries never connects) and closed by :meth:`release`."""
+
+    def __init__(self, request: Request) -> None:
+        self._request = request
+        self._db: Session | None = None
+
+    @functools.cached_property
+    def context(self) -> ServerContext:
+        context: ServerContext = self._request.app.state.context
+        return context
+
+    @property
+    def db(self) -> Session:
+        if self._db is None:
+            self._db = self.context.sessions()
+        return self._db
+
+    def database_is_in_process(self) -> bool:
+        return self.context.engine.dialect.name == "sqlite"
+
+    def release(self) -> None:
+        """Close the session, if one was opened: its pooled connection goes back from this thread."""
+        if self._db is not None:
+            self._db.close()
 
 
-def _sessions(kwargs: dict[str, Any]) -> list[Session]:
-    """The sessions an endpoint's arguments use: its own and its deferred checks' (the same one, normally)."""
-    found: list[Session] = []
-    for value in kwargs.values():
-        session = value.session if isinstance(value, Deferred) else value
-        if isinstance(session, Session) and all(session is not seen for seen in found):
-            found.append(session)
-    return found
+#: What a :class:`Router` supplies itself rather than have FastAPI solve it: the name of the part, by dependency.
+_SUPPLIED = {get_db: "db", get_context: "context"}
+_REQUEST = "sonorepro_request"  # the parameter a wrapped endpoint takes its request by, unless it has one
 
 
-def _release(kwargs: dict[str, Any]) -> None:
-    """Close the sessions of an endpoint's arguments: their pooled connections go back from this thread."""
-    for session in _sessions(kwargs):
-        session.close()
+def _resolved(kwargs: dict[str, Any], supplied: dict[str, str], parts: _RequestParts) -> dict[str, Any]:
+    """The endpoint's arguments: deferred checks resolved with the request's session, and the supplied parts."""
+    arguments = {
+        name: value.resolve(parts.db) if isinstance(value, Deferred) else value for name, value in kwargs.items()
+    }
+    for name, part in supplied.items():
+        arguments[name] = getattr(parts, part)
+    return arguments
 
 
-def _resolved_and_released(kwargs: dict[str, Any]) -> dict[str, Any]:
+def _resolved_and_released(kwargs: dict[str, Any], supplied: dict[str, str], request: Request) -> dict[str, Any]:
     """The arguments with their checks resolved, for an ``async def`` endpoint (which must not query): the
     connection the checks used goes back from this thread."""
+    parts = _RequestParts(request)
     try:
-        return _resolved(kwargs)
+        return _resolved(kwargs, supplied, parts)
     finally:
-        _release(kwargs)
+        parts.release()
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -293,35 +326,75 @@ def quick_read(endpoint: F) -> F:
     return endpoint
 
 
-def _database_is_in_process(kwargs: dict[str, Any]) -> bool:
-    return all(session.get_bind().dialect.name == "sqlite" for session in _sessions(kwargs))  # none: no database
+@dataclass(frozen=True)
+class _Signature:
+    """How a :class:`Router` calls an endpoint: what FastAPI solves for it, and what the router supplies."""
+
+    visible: inspect.Signature  # what FastAPI reads: the endpoint's parameters less the supplied ones
+    supplied: dict[str, str]  # parameter name -> the _RequestParts attribute it gets
+    request: str  # the parameter the request comes by
+    own_request: bool  # the endpoint itself takes the request (under that name)
 
 
-def _blocking_in_one_thread(endpoint: Callable[..., Any]) -> Callable[..., Any]:
+def _signature(endpoint: Callable[..., Any]) -> _Signature:
+    signature = inspect.signature(endpoint, eval_str=True)  # the routers' annotations are strings
+    supplied: dict[str, str] = {}
+    kept = []
+    request = None
+    for parameter in signature.parameters.values():
+        part = next(
+            (
+                _SUPPLIED[item.dependency]
+                for item in getattr(parameter.annotation, "__metadata__", ())
+                if isinstance(item, params.Depends) and item.dependency in _SUPPLIED
+            ),
+            None,
+        )
+        if part is not None:
+            supplied[parameter.name] = part
+            continue
+        if inspect.isclass(parameter.annotation) and issubclass(parameter.annotation, Request):
+            request = parameter.name
+        kept.append(parameter)
+    if request is None:
+        kept.append(inspect.Parameter(_REQUEST, inspect.Parameter.KEYWORD_ONLY, annotation=Request))
+    return _Signature(signature.replace(parameters=kept), supplied, request or _REQUEST, request is not None)
+
+
+def _blocking_in_one_thread(endpoint: Callable[..., Any], how: _Signature) -> Callable[..., Any]:
     on_loop_when_in_process = getattr(endpoint, _QUICK_READ_MARK, False)
 
-    def call(kwargs: dict[str, Any]) -> Any:
+    def call(kwargs: dict[str, Any], parts: _RequestParts) -> Any:
         try:
-            return endpoint(**_resolved(kwargs))
+            return endpoint(**_resolved(kwargs, how.supplied, parts))
         finally:
-            _release(kwargs)  # its answer is built
+            parts.release()  # its answer is built
 
-    @functools.wraps(endpoint)  # FastAPI reads the parameters (the dependencies) through __wrapped__
+    @functools.wraps(endpoint)
     async def run(**kwargs: Any) -> Any:
-        if on_loop_when_in_process and _database_is_in_process(kwargs):
-            return call(kwargs)
-        return await run_in_threadpool(call, kwargs)
+        parts = _RequestParts(kwargs[how.request] if how.own_request else kwargs.pop(how.request))
+        if on_loop_when_in_process and parts.database_is_in_process():
+            return call(kwargs, parts)
+        return await run_in_threadpool(call, kwargs, parts)
 
+    run.__signature__ = how.visible  # type: ignore[attr-defined]
     return run
 
 
-def _async_with_checks(endpoint: Callable[..., Any]) -> Callable[..., Any]:
+def _async_with_checks(endpoint: Callable[..., Any], how: _Signature) -> Callable[..., Any]:
+    if "db" in how.supplied.values():
+        raise TypeError(f"{endpoint!r}: an async endpoint must not query; make it a plain def to take a session")
+
     @functools.wraps(endpoint)
     async def run(**kwargs: Any) -> Any:
+        request = kwargs[how.request] if how.own_request else kwargs.pop(how.request)
         if any(isinstance(value, Deferred) for value in kwargs.values()):
-            kwargs = await run_in_threadpool(_resolved_and_released, kwargs)
+            kwargs = await run_in_threadpool(_resolved_and_released, kwargs, how.supplied, request)
+        else:
+            kwargs = _resolved(kwargs, how.supplied, _RequestParts(request))
         return await endpoint(**kwargs)
 
+    run.__signature__ = how.visible  # type: ignore[attr-defined]
     return run
 
 
@@ -334,18 +407,22 @@ class Router(APIRouter):
     together with the check of its credential and role (:class:`Deferred`); its session is closed there after it.
     A :func:`quick_read` runs on the event loop when the database is SQLite.
 
+    The router supplies the request's session and the server context (:data:`SessionDep`, :data:`ContextDep`)
+    itself: FastAPI sees the endpoint without those parameters (and with the request, when it has none), so it
+    solves no dependency for them.
+
     FastAPI runs a ``def`` endpoint in a worker thread and then hands its answer to another one to check it against
     the response model. Here the endpoint is wrapped in a coroutine, so FastAPI checks the answer on the event loop,
     where checking an instance of the response model is an ``isinstance`` test. Endpoints build their answer model
     themselves (``PatientPublic.model_validate(row)``, in their thread), so no lazy load can run on the event loop.
-    An ``async def`` endpoint has its checks resolved in one worker thread before it runs.
+    An ``async def`` endpoint has its checks resolved in one worker thread before it runs, and takes no session.
     """
 
     def add_api_route(self, path: str, endpoint: Callable[..., Any], **kwargs: Any) -> None:
         if inspect.iscoroutinefunction(endpoint):
-            wrapped = _async_with_checks(endpoint)
+            wrapped = _async_with_checks(endpoint, _signature(endpoint))
         elif inspect.isfunction(endpoint) and not inspect.isgeneratorfunction(endpoint):
-            wrapped = _blocking_in_one_thread(endpoint)
+            wrapped = _blocking_in_one_thread(endpoint, _signature(endpoint))
         else:
             raise TypeError(f"{endpoint!r}: a Router takes plain or async functions as endpoints")
         setattr(wrapped, ROUTED_MARK, True)
@@ -365,14 +442,15 @@ def websocket_watcher(context: ServerContext, websocket: WebSocket, db: Session)
     cookie = websocket.cookies.get(SESSION_COOKIE)
     try:
         if header.lower().startswith("bearer "):
-            user, _ = auth.resolve_token(db, context.signing_key, header[7:].strip(), kind=TokenKind.API)
+            user, token = auth.resolve_token(db, context.signing_key, header[7:].strip(), kind=TokenKind.API)
         elif cookie:
             origin = websocket.headers.get("origin")
             if origin is None or urlsplit(origin).netloc != websocket.headers.get("host"):
                 return None
-            user, _ = auth.resolve_token(db, context.signing_key, cookie, kind=TokenKind.SESSION)
+            user, token = auth.resolve_token(db, context.signing_key, cookie, kind=TokenKind.SESSION)
         else:
             return None
     except ServiceError:
         return None
+    context.token_use.note(token.id)
     return user if user.role in WATCHER_ROLES else None

@@ -17,6 +17,7 @@ from sonorepro.services.models import TRAIN_JOB, TRAIN_KIND
 from sonorepro.services.recordings import RecordingManager
 from sonorepro.services.robots import RobotReservations
 from sonorepro.services.scans import ScanExecutor, ScanManager
+from sonorepro.services.token_use import TokenUseRecorder
 from sonorepro.settings import Settings
 from sonorepro.store.blobs import BlobStore
 from sonorepro.store.engine import make_engine, make_session_factory
@@ -58,6 +59,7 @@ class ServerContext:
     throttle: LoginThrottle
     signing_key: bytes
     credentials: CredentialCache
+    token_use: TokenUseRecorder
 
     def start(self) -> None:
         """Recover what a previous run left, then start the workers."""
@@ -69,11 +71,13 @@ class ServerContext:
             warm_up()
         self.recordings.recover_interrupted()
         self.queue.start()
+        self.token_use.start()
 
     def stop(self) -> None:
         self.recordings.shutdown()
         self.scans.shutdown()
         self.queue.stop()
+        self.token_use.stop()
         self.engine.dispose()
 
 
@@ -112,4 +116,5 @@ def build_context(
         throttle=LoginThrottle(settings.login_max_failures, settings.login_window_s),
         signing_key=settings.signing_key(),
         credentials=credentials,
+        token_use=TokenUseRecorder(engine, settings.token_use_flush_s),
     )

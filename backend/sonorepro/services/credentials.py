@@ -87,10 +87,11 @@ class CredentialCache:
             user, record = resolve_token(db, key, token, kind=kind)
             self._keep(digest, _Checked(user=_columns(user), token=_columns(record), at=now), generation)
             return user, record
-        # The user joins the request's session, so relationships and audit entries that refer to it work as with a
-        # queried one. The token record stays detached: only writes (logout) change it, and they never come here.
+        # Both stay detached, as if loaded by a session that closed: their columns are all loaded, and a read only
+        # reads them (an audit entry takes the actor's id and name). Only writes change users or tokens, and they
+        # never come here. Attaching the user to the request's session cost a tenth of a read (the add walks the
+        # save-update cascade of every relationship).
         user = _as_loaded(User, checked.user)
-        db.add(user)
         record = _as_loaded(ApiToken, checked.token)
         set_committed_value(record, "user", user)
         check_usable(user, record, kind=kind)

@@ -13,12 +13,12 @@ from pathlib import Path
 
 import anyio.to_thread
 import pytest
-from fastapi import APIRouter, FastAPI
+from fastapi import APIRouter, FastAPI, Request
 from fastapi.testclient import TestClient
-from sqlalchemy import Engine
+from sqlalchemy import Engine, text
 
-from sonorepro.api.app import check_routes, create_app
-from sonorepro.api.deps import PageDep, PageParams, Reader, Router
+from sonorepro.api.app import api_routes, check_routes, create_app
+from sonorepro.api.deps import ContextDep, PageDep, PageParams, Reader, RoleGuard, Router, SessionDep
 from sonorepro.api.schemas.common import Message
 from sonorepro.services import audit, auth, models, patients, users
 from sonorepro.services.context import BACKGROUND_CONNECTIONS, ServerContext, build_context
@@ -139,6 +139,49 @@ def test_a_router_runs_plain_endpoints_in_a_worker_thread_with_their_dependencie
     assert len(ran_in) == 1
     assert ran_in[0] != loop_thread
     assert echo(1, PageParams(offset=0, limit=1)).message == "1 0 1"  # the function itself stays plain
+
+
+def test_a_router_supplies_the_session_and_context_itself(context: ServerContext) -> None:
+    """FastAPI solves one dependency for a guarded read (the guard, which only reads the request), not the four it
+    did (guard, credential, session, context); the OpenAPI document shows neither the session nor the request."""
+    app = create_app(context.settings, context=context)
+    routes = {route.name: route for route in api_routes(app.routes)}
+    read = routes["get_patient"]
+    assert [type(node.call) for node in read.dependant.dependencies] == [RoleGuard]
+    assert read.dependant.dependencies[0].dependencies == []
+    assert [param.name for param in read.dependant.path_params] == ["patient_id"]
+    write = routes["start_scan"]  # a clinician's write that also takes the context
+    assert [type(node.call) for node in write.dependant.dependencies] == [RoleGuard]
+    with TestClient(app) as client:
+        document = client.get("/api/v1/openapi.json").json()
+    operation = document["paths"]["/api/v1/patients/{patient_id}"]["get"]
+    assert [param["name"] for param in operation["parameters"]] == ["patient_id"]
+    assert operation["security"] == [{"OAuth2PasswordBearer": []}]
+    assert list(document["components"]["securitySchemes"]) == ["OAuth2PasswordBearer"]
+
+
+def test_a_router_passes_an_endpoints_own_request_and_refuses_a_session_to_an_async_endpoint(
+    context: ServerContext,
+) -> None:
+    router = Router()
+
+    @router.get("/path-of", response_model=Message)
+    def path_of(request: Request, db: SessionDep, server: ContextDep) -> Message:
+        assert server is context
+        return Message(message=f"{request.url.path} {db.scalar(text('SELECT 7'))}")
+
+    app = FastAPI()
+    app.state.context = context
+    app.include_router(router)
+    with TestClient(app) as client:
+        assert client.get("/path-of").json() == {"message": "/path-of 7"}
+    assert context.engine.pool.checkedout() == 0  # type: ignore[attr-defined]
+
+    async def queries_on_the_loop(db: SessionDep) -> Message:
+        return Message(message="never")
+
+    with pytest.raises(TypeError, match="async endpoint must not query"):
+        Router().get("/on-the-loop")(queries_on_the_loop)
 
 
 def _loop_thread(client: TestClient) -> int:

@@ -8,13 +8,13 @@ from contextlib import contextmanager
 from datetime import timedelta
 
 import pytest
-from sqlalchemy import inspect, text, update
+from sqlalchemy import inspect, select, text, update
 
 from sonorepro.services import audit, auth, credentials, users
 from sonorepro.services.context import ServerContext
 from sonorepro.services.credentials import CredentialCache
 from sonorepro.services.errors import AuthenticationError
-from sonorepro.store.models import ApiToken, TokenKind, User
+from sonorepro.store.models import ApiToken, AuditEntry, TokenKind, User
 from sonorepro.store.types import utcnow
 
 from ..conftest import statement_threads
@@ -58,21 +58,27 @@ def _resolve(context: ServerContext, cache: CredentialCache, token: str, kind: T
         return user
 
 
-def test_a_recent_check_is_reused_as_a_user_of_the_callers_session(context: ServerContext) -> None:
+def test_a_recent_check_is_reused_as_a_loaded_user_outside_the_callers_session(context: ServerContext) -> None:
     token = _token(context, "reader")
     cache, _ = _cache(context)
     first = _resolve(context, cache, token)
     with token_queries(context) as seen, context.sessions() as db:
         user, record = cache.resolve(db, context.signing_key, token, kind=TokenKind.API)
         assert (user.id, user.username, user.role) == (first.id, "reader", "clinician")
-        assert inspect(user).persistent
-        assert user in db
+        assert inspect(user).detached  # as if loaded by a session that closed: nothing of it joins the caller's
+        assert inspect(user).unloaded == {"tokens"}  # every column is loaded: reading one never needs a session
+        assert user not in db
         assert record.user is user
         assert not db.dirty
         assert not db.new
         audit.record(db, user, "test.read", "user", user.id)  # usable as an actor, like a queried user
         db.commit()
-    assert not seen  # the check queried nothing
+        again, _ = cache.resolve(db, context.signing_key, token, kind=TokenKind.API)
+        assert again is not user  # an instance of its own for every request: nothing shared between threads
+    assert not seen  # the checks queried nothing
+    with context.sessions() as db:
+        entry = db.scalars(select(AuditEntry).where(AuditEntry.action == "test.read")).one()
+        assert (entry.actor_id, entry.actor_name) == (user.id, "reader")
 
 
 @pytest.mark.parametrize(
