@@ -124,6 +124,9 @@ def verify_chain(db: Session, *, batch: int = 1000) -> ChainVerification:
         offset += batch
 
 
+_NEWEST_FIRST = select(AuditEntry).order_by(AuditEntry.seq.desc())
+
+
 def list_entries(db: Session, *, offset: int, limit: int) -> tuple[list[AuditEntry], int]:
     """A page of entries, newest first, and the total count."""
-    return page(db, select(AuditEntry).order_by(AuditEntry.seq.desc()), offset=offset, limit=limit)
+    return page(db, _NEWEST_FIRST, offset=offset, limit=limit)

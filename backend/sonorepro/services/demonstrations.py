@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
@@ -198,16 +198,20 @@ def get_demonstration(db: Session, demonstration_id: uuid.UUID) -> Demonstration
     return demo
 
 
+_OF_PATIENT = (
+    select(Demonstration).where(Demonstration.patient_id == bindparam("patient_id")).order_by(Demonstration.created_at)
+)
+_OF_PATIENT_IN_STATUS = _OF_PATIENT.where(Demonstration.status == bindparam("status"))
+
+
 def list_demonstrations(
     db: Session, patient_id: uuid.UUID, *, offset: int, limit: int, status: str | None = None
 ) -> tuple[list[Demonstration], int]:
     """One page of the patient's demonstrations, oldest first (optionally only those in ``status``), and how many
     match; raises :class:`NotFoundError` for an unknown patient."""
-    where = [Demonstration.patient_id == patient_id]
-    if status is not None:
-        where.append(Demonstration.status == status)
-    query = select(Demonstration).where(*where).order_by(Demonstration.created_at)
-    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)
+    if status is None:
+        return page_of_patient(db, patient_id, _OF_PATIENT, offset=offset, limit=limit)
+    return page_of_patient(db, patient_id, _OF_PATIENT_IN_STATUS, offset=offset, limit=limit, status=status)
 
 
 def approve(db: Session, actor: User, demonstration_id: uuid.UUID, password: str) -> Demonstration:

@@ -10,7 +10,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session, selectinload
 
 from sonorepro.jobs.core import JobContext, JobKind, JobRuntime
@@ -112,17 +112,19 @@ def get_model(db: Session, model_id: uuid.UUID) -> TrainedModel:
     return model
 
 
+# Every model's demonstration ids in one more query, not one query per model (the answer lists them).
+_OF_PATIENT = (
+    select(TrainedModel)
+    .options(selectinload(TrainedModel.demonstrations).load_only(Demonstration.id))
+    .where(TrainedModel.patient_id == bindparam("patient_id"))
+    .order_by(TrainedModel.created_at.desc())
+)
+
+
 def list_models(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[TrainedModel], int]:
     """One page of the patient's models, newest first, and how many there are; raises :class:`NotFoundError` for an
     unknown patient."""
-    # Every model's demonstration ids in one more query, not one query per model (the answer lists them).
-    query = (
-        select(TrainedModel)
-        .options(selectinload(TrainedModel.demonstrations).load_only(Demonstration.id))
-        .where(TrainedModel.patient_id == patient_id)
-        .order_by(TrainedModel.created_at.desc())
-    )
-    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)
+    return page_of_patient(db, patient_id, _OF_PATIENT, offset=offset, limit=limit)
 
 
 def get_job(db: Session, job_id: uuid.UUID) -> Job:

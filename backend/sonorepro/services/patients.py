@@ -7,13 +7,13 @@ import uuid
 from dataclasses import dataclass
 from datetime import date
 
-from sqlalchemy import Select, select
+from sqlalchemy import Select, bindparam, select
 from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
 from sonorepro.services.errors import ConflictError, InvalidInputError, NotFoundError
 from sonorepro.store.models import Patient, PatientIdentity, User
-from sonorepro.store.rows import M, by_id, page
+from sonorepro.store.rows import M, by_id, like_prefix, page
 
 CODE_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{2,63}$")
 LIMBS = ("left-leg", "right-leg", "left-arm", "right-arm", "phantom")
@@ -79,20 +79,26 @@ def get_patient(db: Session, patient_id: uuid.UUID) -> Patient:
 
 
 def page_of_patient(
-    db: Session, patient_id: uuid.UUID, query: Select[M], *, offset: int, limit: int
+    db: Session, patient_id: uuid.UUID, query: Select[M], *, offset: int, limit: int, **values: object
 ) -> tuple[list[M], int]:
-    """One page of ``query`` (the rows of patient ``patient_id``) and their total; raises :class:`NotFoundError` for
-    an unknown patient. Every row's patient exists (foreign key), so only an empty list asks for the patient."""
-    rows, count = page(db, query, offset=offset, limit=limit)
+    """One page of ``query`` (the rows of patient ``patient_id``: it compares with ``bindparam("patient_id")``) and
+    their total; ``values`` are its other bound parameters. Raises :class:`NotFoundError` for an unknown patient.
+    Every row's patient exists (foreign key), so only an empty list asks for the patient."""
+    rows, count = page(db, query, offset=offset, limit=limit, values={"patient_id": patient_id, **values})
     if count == 0:
         get_patient(db, patient_id)
     return rows, count
 
 
+_BY_CODE = select(Patient).order_by(Patient.code)
+_BY_CODE_FROM_PREFIX = _BY_CODE.where(Patient.code.like(bindparam("pattern"), escape="/"))
+
+
 def list_patients(db: Session, *, offset: int, limit: int, code_prefix: str | None = None) -> tuple[list[Patient], int]:
     """One page of patients by code (optionally those whose code starts with ``code_prefix``) and how many match."""
-    where = [Patient.code.startswith(code_prefix, autoescape=True)] if code_prefix else []
-    return page(db, select(Patient).where(*where).order_by(Patient.code), offset=offset, limit=limit)
+    if not code_prefix:
+        return page(db, _BY_CODE, offset=offset, limit=limit)
+    return page(db, _BY_CODE_FROM_PREFIX, offset=offset, limit=limit, values={"pattern": like_prefix(code_prefix)})
 
 
 def update_patient(

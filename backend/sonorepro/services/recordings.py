@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from sonorepro.services import audit
@@ -582,12 +582,14 @@ def get_recording(db: Session, recording_id: uuid.UUID) -> RecordingSession:
     return row
 
 
+_OF_PATIENT = (
+    select(RecordingSession)
+    .where(RecordingSession.patient_id == bindparam("patient_id"))
+    .order_by(RecordingSession.created_at.desc())
+)
+
+
 def list_recordings(
     db: Session, patient_id: uuid.UUID, *, offset: int, limit: int
 ) -> tuple[list[RecordingSession], int]:
-    query = (
-        select(RecordingSession)
-        .where(RecordingSession.patient_id == patient_id)
-        .order_by(RecordingSession.created_at.desc())
-    )
-    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)
+    return page_of_patient(db, patient_id, _OF_PATIENT, offset=offset, limit=limit)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from sonorepro.services import audit
@@ -491,6 +491,8 @@ def get_scan(db: Session, scan_id: uuid.UUID) -> Scan:
     return scan
 
 
+_OF_PATIENT = select(Scan).where(Scan.patient_id == bindparam("patient_id")).order_by(Scan.created_at.desc())
+
+
 def list_scans(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[Scan], int]:
-    query = select(Scan).where(Scan.patient_id == patient_id).order_by(Scan.created_at.desc())
-    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)
+    return page_of_patient(db, patient_id, _OF_PATIENT, offset=offset, limit=limit)

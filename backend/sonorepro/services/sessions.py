@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import uuid
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from sonorepro.services import audit
@@ -62,6 +62,10 @@ def close_session(db: Session, actor: User, patient_id: uuid.UUID, session_id: u
     return session
 
 
+_OF_PATIENT = (
+    select(ExamSession).where(ExamSession.patient_id == bindparam("patient_id")).order_by(ExamSession.started_at.desc())
+)
+
+
 def list_sessions(db: Session, patient_id: uuid.UUID, *, offset: int, limit: int) -> tuple[list[ExamSession], int]:
-    query = select(ExamSession).where(ExamSession.patient_id == patient_id).order_by(ExamSession.started_at.desc())
-    return page_of_patient(db, patient_id, query, offset=offset, limit=limit)
+    return page_of_patient(db, patient_id, _OF_PATIENT, offset=offset, limit=limit)

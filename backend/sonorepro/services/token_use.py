@@ -83,16 +83,20 @@ class TokenUseRecorder:
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop the thread and write what is still noted."""
+        """Stop the thread and write what is still noted. If that write fails, the uses are lost (logged): the
+        server still stops, as it must with its database gone."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(10.0)
             self._thread = None
-        self.flush()
+        self._flush_logged("at shutdown; those uses are lost")
 
     def _run(self) -> None:
         while not self._stop.wait(self.every_s):
-            try:
-                self.flush()
-            except Exception:  # the database went away for a moment: the uses are kept for the next try
-                log.exception("could not record when tokens were last used; retrying in %.0f s", self.every_s)
+            self._flush_logged(f"kept for the next try in {self.every_s:.0f} s")
+
+    def _flush_logged(self, consequence: str) -> None:
+        try:
+            self.flush()
+        except Exception:  # the database went away for a moment, or for good at shutdown
+            log.exception("could not record when tokens were last used (%s)", consequence)

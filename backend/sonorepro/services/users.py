@@ -60,8 +60,11 @@ def get_user(db: Session, user_id: uuid.UUID) -> User:
     return user
 
 
+_BY_USERNAME = select(User).order_by(User.username)
+
+
 def list_users(db: Session, *, offset: int, limit: int) -> tuple[list[User], int]:
-    return page(db, select(User).order_by(User.username), offset=offset, limit=limit)
+    return page(db, _BY_USERNAME, offset=offset, limit=limit)
 
 
 def update_user(

@@ -116,6 +116,16 @@ def test_a_failed_write_keeps_the_uses_for_the_next_flush(tmp_path: Path) -> Non
     engine.dispose()
 
 
+def test_a_server_whose_database_is_gone_still_stops(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    engine = create_engine(f"sqlite:///{tmp_path / 'empty.db'}")  # no api_tokens table: every write fails
+    recorder = TokenUseRecorder(engine, every_s=60)
+    recorder.start()
+    recorder.note(uuid.uuid4())
+    recorder.stop()  # logs instead of raising
+    assert "at shutdown; those uses are lost" in caplog.text
+    engine.dispose()
+
+
 def test_a_recorder_needs_a_positive_period(context: ServerContext) -> None:
     with pytest.raises(ValueError, match="every_s"):
         TokenUseRecorder(context.engine, every_s=0)
