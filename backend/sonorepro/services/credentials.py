@@ -89,7 +89,7 @@ class CredentialCache:
             return user, record
         # Both stay detached, as if loaded by a session that closed: their columns are all loaded, and a read only
         # reads them (an audit entry takes the actor's id and name). Only writes change users or tokens, and they
-        # never come here. Attaching the user to the request's session cost a tenth of a read (the add walks the
+        # never come here. Attaching the user to the request's session cost 4 % of a read (the add walks the
         # save-update cascade of every relationship).
         user = _as_loaded(User, checked.user)
         record = _as_loaded(ApiToken, checked.token)
