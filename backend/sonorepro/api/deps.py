@@ -37,6 +37,7 @@ from fastapi.openapi.models import OAuthFlowPassword, OAuthFlows
 from fastapi.security.base import SecurityBase
 from fastapi.security.utils import get_authorization_scheme_param
 from sqlalchemy.orm import Session
+from starlette.requests import HTTPConnection
 
 from sonorepro.services import auth
 from sonorepro.services.context import ServerContext
@@ -48,10 +49,15 @@ CSRF_HEADER = "X-CSRF-Token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
-async def get_context(request: Request) -> ServerContext:
-    """The server's parts (built once, in the lifespan)."""
-    context: ServerContext = request.app.state.context
+def context_of(connection: HTTPConnection) -> ServerContext:
+    """The server's parts (built once, in the lifespan) that a request or WebSocket reaches."""
+    context: ServerContext = connection.app.state.context
     return context
+
+
+async def get_context(request: Request) -> ServerContext:
+    """The server's parts, as a dependency (a :class:`Router` endpoint gets them without solving it)."""
+    return context_of(request)
 
 
 ContextDep = Annotated[ServerContext, Depends(get_context)]
@@ -64,8 +70,7 @@ async def get_db(request: Request) -> Session:
     the first query (a credential's check or the endpoint's), in the endpoint's worker thread, and closes it there
     when the endpoint returns. This function serves routes outside a router (none in the server).
     """
-    context: ServerContext = request.app.state.context
-    return context.sessions()
+    return context_of(request).sessions()
 
 
 SessionDep = Annotated[Session, Depends(get_db)]
@@ -169,7 +174,7 @@ class CredentialScheme(SecurityBase):
         credential: PresentedCredential | None = getattr(request.state, _CREDENTIAL, None)
         if credential is not None:
             return credential
-        context: ServerContext = request.app.state.context
+        context = context_of(request)
         read = request.method in SAFE_METHODS
         scheme, bearer = get_authorization_scheme_param(request.headers.get("Authorization"))
         cookie = request.cookies.get(SESSION_COOKIE)
@@ -266,8 +271,7 @@ class _RequestParts:
 
     @functools.cached_property
     def context(self) -> ServerContext:
-        context: ServerContext = self._request.app.state.context
-        return context
+        return context_of(self._request)
 
     @property
     def db(self) -> Session:
@@ -335,6 +339,11 @@ class _Signature:
     request: str  # the parameter the request comes by
     own_request: bool  # the endpoint itself takes the request (under that name)
 
+    def take_request(self, kwargs: dict[str, Any]) -> Request:
+        """The request from the arguments FastAPI passes; removed from them unless the endpoint takes it too."""
+        request: Request = kwargs[self.request] if self.own_request else kwargs.pop(self.request)
+        return request
+
 
 def _signature(endpoint: Callable[..., Any]) -> _Signature:
     signature = inspect.signature(endpoint, eval_str=True)  # the routers' annotations are strings
@@ -372,7 +381,7 @@ def _blocking_in_one_thread(endpoint: Callable[..., Any], how: _Signature) -> Ca
 
     @functools.wraps(endpoint)
     async def run(**kwargs: Any) -> Any:
-        parts = _RequestParts(kwargs[how.request] if how.own_request else kwargs.pop(how.request))
+        parts = _RequestParts(how.take_request(kwargs))
         if on_loop_when_in_process and parts.database_is_in_process():
             return call(kwargs, parts)
         return await run_in_threadpool(call, kwargs, parts)
@@ -387,7 +396,7 @@ def _async_with_checks(endpoint: Callable[..., Any], how: _Signature) -> Callabl
 
     @functools.wraps(endpoint)
     async def run(**kwargs: Any) -> Any:
-        request = kwargs[how.request] if how.own_request else kwargs.pop(how.request)
+        request = how.take_request(kwargs)
         if any(isinstance(value, Deferred) for value in kwargs.values()):
             kwargs = await run_in_threadpool(_resolved_and_released, kwargs, how.supplied, request)
         else:

@@ -211,7 +211,7 @@ def list_demonstrations(
     match; raises :class:`NotFoundError` for an unknown patient."""
     if status is None:
         return page_of_patient(db, patient_id, _OF_PATIENT, offset=offset, limit=limit)
-    return page_of_patient(db, patient_id, _OF_PATIENT_IN_STATUS, offset=offset, limit=limit, status=status)
+    return page_of_patient(db, patient_id, _OF_PATIENT_IN_STATUS, offset=offset, limit=limit, values={"status": status})
 
 
 def approve(db: Session, actor: User, demonstration_id: uuid.UUID, password: str) -> Demonstration:

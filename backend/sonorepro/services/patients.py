@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import re
 import uuid
+from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import date
+from typing import Any
 
 from sqlalchemy import Select, bindparam, select
 from sqlalchemy.orm import Session
@@ -79,12 +81,18 @@ def get_patient(db: Session, patient_id: uuid.UUID) -> Patient:
 
 
 def page_of_patient(
-    db: Session, patient_id: uuid.UUID, query: Select[M], *, offset: int, limit: int, **values: object
+    db: Session,
+    patient_id: uuid.UUID,
+    query: Select[M],
+    *,
+    offset: int,
+    limit: int,
+    values: Mapping[str, Any] | None = None,
 ) -> tuple[list[M], int]:
     """One page of ``query`` (the rows of patient ``patient_id``: it compares with ``bindparam("patient_id")``) and
     their total; ``values`` are its other bound parameters. Raises :class:`NotFoundError` for an unknown patient.
     Every row's patient exists (foreign key), so only an empty list asks for the patient."""
-    rows, count = page(db, query, offset=offset, limit=limit, values={"patient_id": patient_id, **values})
+    rows, count = page(db, query, offset=offset, limit=limit, values={"patient_id": patient_id, **(values or {})})
     if count == 0:
         get_patient(db, patient_id)
     return rows, count

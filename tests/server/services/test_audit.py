@@ -11,7 +11,7 @@ from sonorepro.services.context import ServerContext
 from sonorepro.services.patients import create_patient
 from sonorepro.services.users import create_user
 
-PASSWORD = "correct horse battery staple"
+from ..conftest import PASSWORD
 
 
 def _write_some(context: ServerContext) -> None:

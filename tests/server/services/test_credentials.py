@@ -17,9 +17,7 @@ from sonorepro.services.errors import AuthenticationError
 from sonorepro.store.models import ApiToken, AuditEntry, TokenKind, User
 from sonorepro.store.types import utcnow
 
-from ..conftest import statement_threads
-
-PASSWORD = "correct horse battery staple"
+from ..conftest import PASSWORD, statement_threads
 
 
 class Clock:

@@ -18,7 +18,7 @@ from sonorepro.services.token_use import TokenUseRecorder
 from sonorepro.store.models import ApiToken, Base, TokenKind, User
 from sonorepro.store.types import utcnow
 
-PASSWORD = "correct horse battery staple"
+from ..conftest import PASSWORD
 
 
 def _last_used(context: ServerContext, token_id: uuid.UUID) -> object:

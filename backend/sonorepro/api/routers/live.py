@@ -17,7 +17,7 @@ import httpx
 from fastapi import Request, Response, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from sonorepro.api.deps import ClinicalUser, Router, websocket_watcher
+from sonorepro.api.deps import ClinicalUser, Router, context_of, websocket_watcher
 from sonorepro.services.context import ServerContext
 from sonorepro.services.errors import UnavailableError
 
@@ -77,7 +77,7 @@ async def live_socket(websocket: WebSocket) -> None:
     """viser's WebSocket, relayed both ways unchanged."""
     import websockets
 
-    context: ServerContext = websocket.app.state.context
+    context = context_of(websocket)
     if not await run_in_threadpool(_may_watch, context, websocket):
         await websocket.close(code=POLICY_VIOLATION, reason="not allowed: log in with a clinical role")
         return

@@ -10,7 +10,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from sonorepro.api.deps import websocket_watcher
+from sonorepro.api.deps import context_of, websocket_watcher
 from sonorepro.services import recordings, scans
 from sonorepro.services.context import ServerContext
 from sonorepro.services.errors import ServiceError
@@ -43,7 +43,7 @@ def _authorise(context: ServerContext, websocket: WebSocket, status_of: StatusOf
 
 async def _stream(websocket: WebSocket, status_of: StatusOf, hub_of: Callable[[], TelemetryHub | None]) -> None:
     """Relay a hub to one client until a final status, after checking who asks."""
-    context: ServerContext = websocket.app.state.context
+    context = context_of(websocket)
     status = await run_in_threadpool(_authorise, context, websocket, status_of)
     if status is None:
         await websocket.close(code=POLICY_VIOLATION, reason="not allowed: log in with a clinical role")
@@ -71,14 +71,14 @@ async def _stream(websocket: WebSocket, status_of: StatusOf, hub_of: Callable[[]
 @router.websocket("/scans/{scan_id}/telemetry")
 async def scan_telemetry(websocket: WebSocket, scan_id: uuid.UUID) -> None:
     """Force, pose, progress and reduced-rate ultrasound frames of a running scan; ends with its final status."""
-    context: ServerContext = websocket.app.state.context
+    context = context_of(websocket)
     await _stream(websocket, lambda db: scans.get_scan(db, scan_id).status, lambda: context.scans.hub(scan_id))
 
 
 @router.websocket("/recordings/{recording_id}/telemetry")
 async def recording_telemetry(websocket: WebSocket, recording_id: uuid.UUID) -> None:
     """Force, contact, tracking and reduced-rate frames of a live recording; ends when it stops (or fails)."""
-    context: ServerContext = websocket.app.state.context
+    context = context_of(websocket)
     await _stream(
         websocket,
         lambda db: recordings.get_recording(db, recording_id).status,
