@@ -58,6 +58,19 @@ def test_auto_picks_phase_where_the_presses_are_time_locked() -> None:
     assert model.provenance["cv_rmse_n"] == choice["cv_rmse_n"]["phase"]
 
 
+def test_phase_keeps_the_height_of_time_locked_presses() -> None:
+    """The default search grid lets time resolve each press: the model's peaks are the takes' (the grid of
+    length scales down to 0.04 and 16 components flattened them to 90 %)."""
+    takes = [_time_locked_take(seed) for seed in range(5)]
+    model = train_force_model(takes, input_kind="phase")
+    t = np.arange(0.0, model.duration_s, 0.02)
+    profile, _ = model.predict_along_reference(t)
+    for start, end in ((3.0, 6.5), (8.0, 11.5)):
+        demonstrated = np.mean([d.force[(d.t_s > start) & (d.t_s < end)].max() for d in takes])
+        learned = profile[(t > start) & (t < end)].max()
+        assert abs(learned - demonstrated) < 0.05 * demonstrated, (learned, demonstrated)
+
+
 def test_auto_picks_arclength_dwell_where_the_sites_are_anatomical(tmp_path: Path) -> None:
     """Presses at fixed places along the vein, reached at each take's own pace by a hand that keeps sliding while
     it presses: registered on the sites, arc length plus dwell replays them better than the aligned time does."""

@@ -62,9 +62,11 @@ class SearchGrid:
     """Hyperparameters tried by cross-validation. ``length_scales`` are in normalised input units
     (``sigma_f = 1 / (2 l^2)``); ``lam_c`` is chosen afterwards by held-out Gaussian log-likelihood."""
 
-    length_scales: tuple[float, ...] = (0.04, 0.08, 0.16, 0.32)
+    # The short length scales and 32 components let time resolve each press of a scan with several (a 0.04-wide
+    # kernel on an 18 s scan spans 0.7 s and flattened three presses to half their height).
+    length_scales: tuple[float, ...] = (0.01, 0.02, 0.04, 0.08, 0.16, 0.32)
     lams: tuple[float, ...] = (1e-3, 1e-2, 1e-1)
-    n_components: tuple[int, ...] = (8, 12, 16)
+    n_components: tuple[int, ...] = (8, 16, 32)
     lam_cs: tuple[float, ...] = (1.0, 10.0, 100.0, 1000.0)
 
 
