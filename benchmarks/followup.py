@@ -56,6 +56,8 @@ STANDARD_REL = 0.2
 SHAPE_MIN_CORRELATION = 0.95
 CONTACT_LEVEL_TOL_N = 0.5
 GRID_HZ = 50.0
+# The report's verdict of a site (metrics.verdicts), as the tables spell it.
+VERDICT_WORDS = {"compressible": "C", "not_compressible": "NC", "not_assessable": "n/a"}
 
 
 @dataclass(frozen=True)
@@ -127,7 +129,7 @@ def _verdicts(report: dict[str, Any]) -> str:
         return "-"
     words = []
     for s in sites:
-        verdict = "?" if s["compressible"] is None else "C" if s["compressible"] else "NC"
+        verdict = VERDICT_WORDS.get(s["verdict"], s["verdict"])
         comp = _fmt(s["compressibility"])
         words.append(f"{s['at_mm']:.0f}mm {verdict} ({comp})")
     return "; ".join(words)
@@ -138,7 +140,7 @@ def print_table(title: str, rows: Sequence[Replay]) -> None:
     print(f"\n## {title}\n")
     print(
         "| replay | force_rmse_mean ± std (N) | aligned (N) | demo_spread_rmse (N) | max_force (N) | psnr (dB) | zncc "
-        "| ssim | compression_sites (C compressible, NC not) | status | wall (s) |"
+        "| ssim | compression_sites (verdict: C compressible, NC not, n/a not assessable) | status | wall (s) |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for row in rows:
@@ -370,10 +372,10 @@ def replay_site_mm(model_path: Path, train: Sequence[Path]) -> tuple[float, floa
     return site - float(truth["scan_start_mm"]), site, pause_mm
 
 
-def _site_verdicts(row: Replay, near_mm: float) -> list[bool | None]:
-    """The ``compressible`` verdicts of the sites within half a thrombus length of ``near_mm``."""
+def _site_verdicts(row: Replay, near_mm: float) -> list[str]:
+    """The report's verdicts of the sites within half a thrombus length of ``near_mm``."""
     sites = row.report.get("compression_sites") or []
-    return [s["compressible"] for s in sites if abs(float(s["at_mm"]) - near_mm) <= THROMBUS_LENGTH_MM / 2]
+    return [s["verdict"] for s in sites if abs(float(s["at_mm"]) - near_mm) <= THROMBUS_LENGTH_MM / 2]
 
 
 def part_thrombus(bench: Bench, model: Path, thrombus_seeds: Sequence[int], healthy_seeds: Sequence[int]) -> list[bool]:
@@ -393,8 +395,8 @@ def part_thrombus(bench: Bench, model: Path, thrombus_seeds: Sequence[int], heal
     ]
     healthy = [bench.replay(f"healthy, seed {s}", model, val, controller="kmp", seed=s) for s in healthy_seeds]
     print_table(f"(d) thrombus at the compression site ({PATIENT}, images)", sick + healthy)
-    sick_ok = [bool(v) and all(x is False for x in v) for v in (_site_verdicts(r, site_mm) for r in sick)]
-    healthy_ok = [bool(v) and all(x is True for x in v) for v in (_all_verdicts(r) for r in healthy)]
+    sick_ok = [bool(v) and all(x == "not_compressible" for x in v) for v in (_site_verdicts(r, site_mm) for r in sick)]
+    healthy_ok = [bool(v) and all(x == "compressible" for x in v) for v in (_all_verdicts(r) for r in healthy)]
     return [
         criterion(
             "thrombus: the site is reported not compressible in every replay",
@@ -409,8 +411,8 @@ def part_thrombus(bench: Bench, model: Path, thrombus_seeds: Sequence[int], heal
     ]
 
 
-def _all_verdicts(row: Replay) -> list[bool | None]:
-    return [s["compressible"] for s in row.report.get("compression_sites") or []]
+def _all_verdicts(row: Replay) -> list[str]:
+    return [s["verdict"] for s in row.report.get("compression_sites") or []]
 
 
 def _seeds(text: str) -> list[int]:
