@@ -9,6 +9,7 @@ from sonorepro.api.deps import Clinician, ContextDep, Reader, SessionDep
 from sonorepro.api.links import follow, links
 from sonorepro.api.schemas.robots import RobotPosePublic, RobotPublic, RobotsPublic, ScanPathPublic
 from sonorepro.scans import robots
+from sonorepro.scans.kinds import robot_kind
 
 router = APIRouter(tags=["robots"])
 
@@ -25,7 +26,7 @@ def list_robots(user: Reader, context: ContextDep) -> RobotsPublic:
     """The robots this server drives and what holds each."""
     held = context.scans.robots_held
     data = [
-        RobotPublic(name=name, simulated=name == robots.SIM, busy_with=held.holder(name))
+        RobotPublic(name=name, simulated=robot_kind(name).simulated, busy_with=held.holder(name))
         for name in robots.available_robots(context.settings)
     ]
     return RobotsPublic(data=data, count=len(data))
@@ -69,5 +70,5 @@ def scan_path(
         max_path_length_m=limits.max_path_length_m,
         workspace_min_m=list(limits.workspace_min_m),
         workspace_max_m=list(limits.workspace_max_m),
-        points_required=robot != robots.SIM,
+        points_required=points is None,
     )
