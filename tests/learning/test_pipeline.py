@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from sonorepro.learning import (
+    Demonstration,
     ForceModel,
     ModelFormatError,
     Pause,
@@ -212,3 +213,37 @@ def test_still_segments_keep_runs_of_at_least_the_minimum() -> None:
     dwell = np.where(still, 0.1, 0.0)
     assert still_segments(t, dwell, 0.5) == [(9, 17)]
     assert still_segments(t, dwell, 0.25) == [(3, 6), (9, 17)]
+
+
+def _slide_with_stops(seed: int, stops: tuple[tuple[float, float], ...]) -> Demonstration:
+    """A 14 s plain slide at 6 N whose hand stands still over ``stops`` (s since contact start)."""
+    rate = 100.0
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 14.0, 1.0 / rate)
+    force = 6.0 * np.clip(t / 0.2, 0.0, 1.0) * np.clip((14.0 - t) / 0.2, 0.0, 1.0) + rng.normal(0.0, 0.05, t.size)
+    moving = np.ones(t.size)
+    for a, b in stops:
+        moving[(t >= a) & (t < b)] = 0.0
+    n = t.size
+    return Demonstration(
+        t_s=t,
+        force=force,
+        wrench_force=np.c_[np.zeros((n, 2)), -force],
+        wrench_torque=np.zeros((n, 3)),
+        pose_t_s=t,
+        position=np.c_[np.cumsum(0.008 * moving) / rate, np.zeros((n, 2))],
+        orientation=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        source=None,
+        sha256=f"{seed:064x}",
+    )
+
+
+def test_the_time_line_starts_at_contact_when_the_reference_stands_still_at_touchdown() -> None:
+    """Three takes stand still at touchdown and mid-scan, one only later: the reference's first stand-still pairs
+    with that take's first stop, and the time line must still begin at contact start, with the contact force."""
+    takes = [_slide_with_stops(k, ((0.0, 1.5), (7.0, 8.0))) for k in range(3)]
+    takes.append(_slide_with_stops(3, ((3.0, 4.0), (10.0, 11.0))))
+    model = train_force_model(takes, grid=SMALL_GRID, input_kind="phase")
+    assert model.reference_t_s[0] == 0.0
+    early, _ = model.predict_along_reference(np.array([0.3, 0.6, 0.9]))
+    assert np.all(early > 4.0), early

@@ -35,6 +35,7 @@ from sonorepro.learning.registration import registered_to
 from sonorepro.learning.softdtw import align_to_reference, medoid_index, pairwise_soft_dtw
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 Progress = Callable[[str], None]
 
 #: Soft-DTW smoothing on the normalised (force, progress) feature; the paper's 2.5 was on raw units.
@@ -155,7 +156,8 @@ class _Demos:
             else:
                 member_anchors.append(ref_anchors * (d.duration_s / r.duration_s))
         mean_anchors = np.maximum.accumulate(np.mean(member_anchors, axis=0))
-        return np.asarray(np.interp(r.t_s, ref_anchors, mean_anchors), dtype=float)
+        keep = _distinct_anchors(ref_anchors)
+        return np.asarray(np.interp(r.t_s, ref_anchors[keep], mean_anchors[keep]), dtype=float)
 
 
 class _KindTrainer:
@@ -429,6 +431,19 @@ def _anchors(t_s: FloatArray, segments: list[tuple[int, int]]) -> FloatArray:
     """Contact start, each segment's pause start and end, and the end (s), in order."""
     inner = [t_s[i] for a, b in segments for i in (max(a - 1, 0), b - 1)]
     return np.asarray([t_s[0], *inner, t_s[-1]], dtype=float)
+
+
+def _distinct_anchors(anchors: FloatArray) -> IntArray:
+    """Indices of the anchors a time line interpolates between: contact start, the end, and each inner anchor
+    strictly after the previous one kept and before the end. A pause that begins at contact start (or ends at the
+    end) adds an anchor at that same moment, and interpolation would move the time line's start to that pause's
+    mean time, leaving the model's first second without data."""
+    keep = [0]
+    for i in range(1, anchors.size - 1):
+        if anchors[keep[-1]] < anchors[i] < anchors[-1]:
+            keep.append(i)
+    keep.append(anchors.size - 1)
+    return np.asarray(keep, dtype=np.intp)
 
 
 def find_pauses(model: ForceModel, min_pause_s: float = MIN_PAUSE_S) -> list[Pause]:
