@@ -215,10 +215,16 @@ def test_a_pacs_that_stays_down_fails_the_send_after_its_attempts_with_the_reaso
         assert [e.action for e in entries] == ["pacs.send.request", "pacs.send.failed"]
         assert entries[1].new_value is not None
         assert entries[1].new_value["error"] == send.last_error
-        with pacs.context.sessions() as db:
-            job = db.get(Job, send.job_id)
-            assert job is not None
-            assert job.status == "failed"
+        # The send is failed by its job's handler, which then raises; the worker marks the job a moment later.
+        deadline = time.monotonic() + 10
+        while True:
+            with pacs.context.sessions() as db:
+                job = db.get(Job, send.job_id)
+                assert job is not None
+                if job.status != "running" or time.monotonic() > deadline:
+                    break
+            time.sleep(0.05)
+        assert job.status == "failed"
 
 
 def test_a_pacs_that_refuses_the_password_fails_at_once_and_the_password_is_in_no_record(pacs: Pacs) -> None:
