@@ -141,6 +141,25 @@ def make_demo_set(
     return paths
 
 
+def line_demonstration(seed: int, t_s: np.ndarray, force: np.ndarray, speed_m_s: np.ndarray):
+    """A ``Demonstration`` sliding along x at ``speed_m_s`` per sample, pressing straight down with ``force``."""
+    from sonorepro.learning import Demonstration
+
+    n = t_s.size
+    rate_hz = 1.0 / float(np.median(np.diff(t_s)))
+    return Demonstration(
+        t_s=t_s,
+        force=force,
+        wrench_force=np.c_[np.zeros((n, 2)), -force],
+        wrench_torque=np.zeros((n, 3)),
+        pose_t_s=t_s,
+        position=np.c_[np.cumsum(speed_m_s) / rate_hz, np.zeros((n, 2))],
+        orientation=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        source=None,
+        sha256=f"{seed:064x}",
+    )
+
+
 @pytest.fixture(scope="session")
 def compression_paths(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     """Six 12 s compression takes (short, so the whole folder stays fast)."""

@@ -9,7 +9,7 @@ import pytest
 
 from sonorepro.learning import AUTO_INPUT_KINDS, Demonstration, SearchGrid, load_demonstration, train_force_model
 
-from .conftest import make_demo_set
+from .conftest import line_demonstration, make_demo_set
 
 RATE_HZ = 100.0
 GRID = SearchGrid(length_scales=(0.04, 0.08), lams=(1e-2,), n_components=(8,), lam_cs=(10.0,))
@@ -33,19 +33,7 @@ def _time_locked_take(seed: int) -> Demonstration:
         )
     force = force + rng.normal(0.0, 0.1, t.size)
     speed = np.where(force > level + 3.0, rng.uniform(0.05, 0.7), 1.0) * rng.uniform(0.006, 0.012)
-    n = t.size
-    position = np.c_[np.cumsum(speed) / RATE_HZ, np.zeros((n, 2))]
-    return Demonstration(
-        t_s=t,
-        force=force,
-        wrench_force=np.c_[np.zeros((n, 2)), -force],
-        wrench_torque=np.zeros((n, 3)),
-        pose_t_s=t,
-        position=position,
-        orientation=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
-        source=None,
-        sha256=f"{seed:064x}",
-    )
+    return line_demonstration(seed, t, force, speed)
 
 
 def test_auto_picks_phase_where_the_presses_are_time_locked() -> None:

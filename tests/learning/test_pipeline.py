@@ -25,6 +25,8 @@ from sonorepro.learning import (
     with_endpoints,
 )
 
+from .conftest import line_demonstration
+
 SMALL_GRID = SearchGrid(length_scales=(0.04, 0.08), lams=(1e-3, 1e-2), n_components=(8,), lam_cs=(1.0, 10.0))
 
 
@@ -224,18 +226,7 @@ def _slide_with_stops(seed: int, stops: tuple[tuple[float, float], ...]) -> Demo
     moving = np.ones(t.size)
     for a, b in stops:
         moving[(t >= a) & (t < b)] = 0.0
-    n = t.size
-    return Demonstration(
-        t_s=t,
-        force=force,
-        wrench_force=np.c_[np.zeros((n, 2)), -force],
-        wrench_torque=np.zeros((n, 3)),
-        pose_t_s=t,
-        position=np.c_[np.cumsum(0.008 * moving) / rate, np.zeros((n, 2))],
-        orientation=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
-        source=None,
-        sha256=f"{seed:064x}",
-    )
+    return line_demonstration(seed, t, force, 0.008 * moving)
 
 
 def test_the_time_line_starts_at_contact_when_the_reference_stands_still_at_touchdown() -> None:
