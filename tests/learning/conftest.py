@@ -142,7 +142,7 @@ def make_demo_set(
 
 
 def line_demonstration(seed: int, t_s: np.ndarray, force: np.ndarray, speed_m_s: np.ndarray):
-    """A ``Demonstration`` sliding along x at ``speed_m_s`` per sample, pressing straight down with ``force``."""
+    """A ``Demonstration`` sliding along x at ``speed_m_s`` (m/s, one per sample), pressing down with ``force``."""
     from sonorepro.learning import Demonstration
 
     n = t_s.size
